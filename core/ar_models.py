@@ -1,10 +1,11 @@
 """Autoregressive order selection for one axis of a static session's error series.
 
 AR(n) models, n = 1..n_max, are fitted by least squares on one lagged design matrix (a single
-QR factorisation gives every order's residual sum of squares and coefficients). Yule-Walker is
-deliberately not offered: the error process sits so close to a unit root that the taper of the
-biased sample autocorrelation, (1 - k/N) R(k), is of the order of the one-step prediction error
-itself, and the Yule-Walker residual variance comes out wrong by orders of magnitude.
+QR factorisation, done in blocks of rows, gives every order's residual sum of squares and
+coefficients). Yule-Walker is deliberately not offered: the error process sits so close to a
+unit root that the taper of the biased sample autocorrelation, (1 - k/N) R(k), is of the
+order of the one-step prediction error itself, and the Yule-Walker residual variance comes
+out wrong by orders of magnitude.
 
 Missing samples: a row of the design matrix (y_t and its n_max predecessors) is used only when
 all n_max + 1 samples are present, so every order is fitted on the same contiguous stretches and
@@ -75,13 +76,27 @@ class ArScan:
         return np.array([f.residual_var_m2 for f in self.fits])
 
 
-def _lagged_rows(y: FloatArray, valid: BoolArray, max_order: int) -> FloatArray:
-    """Rows [y_(t-1), ..., y_(t-n_max), y_t] for every t whose whole window is present."""
-    windows = np.lib.stride_tricks.sliding_window_view(y, max_order + 1)
-    complete = np.lib.stride_tricks.sliding_window_view(valid, max_order + 1).all(axis=1)
-    w = windows[complete]
-    # Window columns run y_(t-n_max) .. y_t; reorder to lags 1..n_max, then y_t last.
-    return np.ascontiguousarray(np.concatenate([w[:, -2::-1], w[:, -1:]], axis=1))
+#: Rows of the lagged design matrix factorised at a time (bounds memory on long sessions).
+QR_BLOCK_ROWS = 1 << 16
+
+
+def _triangular_factor(y: FloatArray, valid: BoolArray, max_order: int) -> tuple[FloatArray, int]:
+    """R of the QR factorisation of the lagged design matrix, and its number of rows.
+
+    Rows are [y_(t-1), ..., y_(t-n_max), y_t] for every t whose whole window is present;
+    they are built and folded into R block by block (R = qr([R; block])), so memory stays at
+    one block whatever the session length.
+    """
+    width = max_order + 1
+    windows = np.lib.stride_tricks.sliding_window_view(y, width)
+    complete = np.flatnonzero(np.lib.stride_tricks.sliding_window_view(valid, width).all(axis=1))
+    r = np.zeros((0, width))
+    for start in range(0, complete.size, QR_BLOCK_ROWS):
+        w = windows[complete[start : start + QR_BLOCK_ROWS]]
+        # Window columns run y_(t-n_max) .. y_t; reorder to lags 1..n_max, then y_t last.
+        block = np.concatenate([w[:, -2::-1], w[:, -1:]], axis=1)
+        r = np.asarray(np.linalg.qr(np.vstack([r, block]), mode="r"), dtype=np.float64)
+    return r, int(complete.size)
 
 
 def fit_ar_orders(y: FloatArray, valid: BoolArray | None = None, max_order: int = 20) -> ArScan:
@@ -99,14 +114,12 @@ def fit_ar_orders(y: FloatArray, valid: BoolArray | None = None, max_order: int 
     y = np.where(ok, y, 0.0)
     if y.size <= max_order:
         raise ModelError(f"series of {y.size} samples is too short for AR({max_order})")
-    rows = _lagged_rows(y, ok, max_order)
-    n_rows = rows.shape[0]
+    r, n_rows = _triangular_factor(y, ok, max_order)
     if n_rows < 10 * (max_order + 1):
         raise ModelError(
             f"only {n_rows} complete windows of {max_order + 1} samples; need "
             f"{10 * (max_order + 1)} for AR fits up to order {max_order}"
         )
-    r: FloatArray = np.asarray(np.linalg.qr(rows, mode="r"), dtype=np.float64)
     last = r[:, -1]
     # RSS of y_t on the first n lag columns = sum of squares of last[n:] (Q-coordinates).
     tail = np.cumsum(last[::-1] ** 2)[::-1]

@@ -15,13 +15,14 @@ Steps, all pure computation:
 
 AR sampling period. White noise of sigma_v turns the sampled second-order process into an
 ARMA process whose AR approximation needs many orders once sigma_v^2 is not small against
-the one-step innovation of u itself (about 4/3 beta^3 sigma_u^2 dt^3: 0.007 m^2 at 1 Hz for
-the paper's values, i.e. sigma_v = 0.08 m). At 1 Hz with sigma_v = 0.5 m the exact FPE curve
-falls gently up to order 10 and has no knee at 2. By default the AR scan therefore runs on the
-series subsampled by the smallest step m (period m dt) at which the fitted white noise is
-below WHITE_TO_AR2 of the AR(2) one-step prediction error of u (computed from the fitted
-beta, sigma_u), within beta m dt <= 0.5; ``ar_period_s`` overrides it (dt = the paper's
-literal choice).
+the one-step prediction error of u itself (it grows as dt^3; at 1 Hz it is 0.007-0.019 m^2
+for the paper's Table 2 values, i.e. sigma_v of 0.08-0.14 m). At 1 Hz with sigma_v = 0.5 m
+the exact FPE curve falls gently up to order 10 and has no knee at 2. By default the AR scan
+therefore runs on the series subsampled by the smallest step m (period m dt) at which the
+fitted white-noise variance is below WHITE_TO_AR2 times the AR(2) one-step prediction error
+of u (computed from the fitted beta and sigma_u), within beta m dt <= MAX_BETA_PERIOD;
+``ar_period_s`` overrides it (the fix period is the paper's literal choice). A knee at 2 at
+that period is still a test: a first- or third-order process would show a knee at 1 or 3.
 """
 
 from __future__ import annotations
@@ -113,10 +114,27 @@ class AxisCalibration:
     warnings: tuple[str, ...]
 
 
+def _fit_grid(t: FloatArray, dt_s: float) -> tuple[float, float]:
+    """Grid origin and period (s) fitted to sorted time tags by least squares.
+
+    Each tag's slot is counted from its predecessor (the spacing rounded to whole periods of
+    the first guess ``dt_s``), so jitter of under half a period never accumulates, and
+    t = t0 + dt slot is fitted to all tags; a clean clock gives back ``dt_s`` exactly.
+    """
+    slot = np.concatenate([[0.0], np.cumsum(np.rint(np.diff(t) / dt_s))])
+    if slot[-1] < 1.0:
+        return float(t[0]), dt_s
+    tt = t - t[0]
+    ds = slot - slot.mean()
+    slope = float(ds @ (tt - tt.mean()) / (ds @ ds))
+    return float(t[0]) + float(tt.mean() - slope * slot.mean()), slope
+
+
 def regularise(times_s: FloatArray, values: FloatArray, dt_s: float | None = None) -> RegularSeries:
     """Bin fixes (``times_s`` (N,), ``values`` (N, k)) onto a regular grid of period dt_s.
 
-    ``dt_s`` defaults to the median spacing of the distinct time tags. Non-finite rows are
+    ``dt_s`` defaults to the median spacing of the distinct time tags, refined (with the grid
+    origin) by a least-squares fit to all tags (see :func:`_fit_grid`). Non-finite rows are
     ignored. Raises ModelError with fewer than two usable fixes.
     """
     t = np.asarray(times_s, dtype=np.float64)
@@ -136,9 +154,11 @@ def regularise(times_s: FloatArray, values: FloatArray, dt_s: float | None = Non
         dt_s = float(np.median(steps))
     if not dt_s > 0.0:
         raise ModelError(f"dt_s must be > 0, got {dt_s}")
-    t0 = float(t[0])
+    t0, dt_s = _fit_grid(t, dt_s)
     slot = np.rint((t - t0) / dt_s).astype(np.int64)
     off_grid = int(np.count_nonzero(np.abs((t - t0) / dt_s - slot) > 0.25))
+    t0 += float(slot[0]) * dt_s
+    slot -= slot[0]
     m = int(slot[-1]) + 1
     sums = np.zeros((m, v.shape[1]))
     counts = np.zeros(m)

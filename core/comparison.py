@@ -32,13 +32,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .design import AxisDesign, BankDesign, VelocityModel
 from .covariance_analysis import position_error_variance
+from .design import AxisDesign, BankDesign, VelocityModel
 from .errors import ModelError
 from .kalman import GainSchedule, gain_schedule, run_schedule
 from .models import ErrorModel, VehicleModel
 from .simulation import simulate, truth_prior_covariance
-from .smoother import smoother_gains, smooth
+from .smoother import smooth, smoother_gains
 
 FloatArray = NDArray[np.float64]
 
@@ -141,7 +141,9 @@ class Comparison:
     seeds: int
     scores: dict[str, dict[str, FilterScore]]
     tuned_position_sigma_m: tuple[float, ...]
-    traces: dict[str, FloatArray] = field(default_factory=dict)  # filter -> (T, axes) errors, seed 0
+    traces: dict[str, FloatArray] = field(
+        default_factory=dict
+    )  # filter -> (T, axes) errors, seed 0
 
 
 def _window_rms(err: FloatArray, window: NDArray[np.bool_]) -> FloatArray:
@@ -251,12 +253,16 @@ def compare(
                 traces[name] = err[0]
 
     predicted: dict[str, FloatArray] = {
-        "raw": np.array([math.sqrt(e.sigma_u_m**2 + scenario.sigma_p_m**2) for e in scenario.errors])
+        "raw": np.array(
+            [math.sqrt(e.sigma_u_m**2 + scenario.sigma_p_m**2) for e in scenario.errors]
+        )
     }
     for name, sched in schedules.items():
         var = position_error_variance(truth, P0, scenario.white_var, dt, sched)
         predicted[name] = np.sqrt(var[window].mean(axis=0))
-    predicted["smoother"] = np.sqrt(rts.P_smooth[:, truth.position_index, truth.position_index][window].mean(axis=0))
+    predicted["smoother"] = np.sqrt(
+        rts.P_smooth[:, truth.position_index, truth.position_index][window].mean(axis=0)
+    )
 
     scores: dict[str, dict[str, FilterScore]] = {}
     S = len(seeds)
@@ -272,9 +278,7 @@ def compare(
                 n = np.concatenate(per_seed_nees[name])[:, a]
                 nees = float(n.mean())
                 nees_se = float(n.std(ddof=1)) / math.sqrt(S) if S > 1 else math.nan
-            scores[axis][name] = FilterScore(
-                rms, float(predicted[name][a]), nees, rms_se, nees_se
-            )
+            scores[axis][name] = FilterScore(rms, float(predicted[name][a]), nees, rms_se, nees_se)
     return Comparison(
         scenario,
         len(seeds),

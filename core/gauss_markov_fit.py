@@ -36,18 +36,31 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 import numpy.typing as npt
-from scipy import optimize, special
+from scipy import optimize
 
 from .errors import ModelError
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
-#: x with exp(-x) (1 + x) = 1/e: tau* = X_1E / beta.
-X_1E = float(optimize.brentq(lambda x: math.exp(-x) * (1.0 + x) - math.exp(-1.0), 1.0, 4.0))
+
+def _one_over_e_root() -> float:
+    """x with exp(-x) (1 + x) = 1/e, by Newton's method (d/dx of the left side: -x exp(-x))."""
+    x = 2.0
+    for _ in range(50):
+        step = (math.exp(-x) * (1.0 + x) - math.exp(-1.0)) / (-x * math.exp(-x))
+        x -= step
+        if abs(step) < 1e-15:
+            break
+    return x
+
+
+#: x with exp(-x) (1 + x) = 1/e: tau* = X_1E / beta (2.1462).
+X_1E = _one_over_e_root()
 #: beta T below which sigma_u is not known to 10 % (1 sigma).
 MIN_BETA_T = 125.0
 #: The fit uses lags until the sample autocorrelation first drops below this.
@@ -281,7 +294,7 @@ def fit_gauss_markov(
     jac = np.column_stack([s2 * dfd, s2 * f])  # d model / d (ln beta, ln sigma_u^2)
     bread = np.linalg.inv(jac.T @ jac)
     cov = bread @ jac.T @ sigma @ jac @ bread
-    z = float(special.ndtri(0.5 + 0.5 * ci_level))
+    z = NormalDist().inv_cdf(0.5 + 0.5 * ci_level)
     se_log_beta = math.sqrt(max(float(cov[0, 0]), 0.0))
     se_log_sigma = 0.5 * math.sqrt(max(float(cov[1, 1]), 0.0))
     beta_ci = (beta * math.exp(-z * se_log_beta), beta * math.exp(z * se_log_beta))

@@ -30,9 +30,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dposv as _dposv
 
 from .chi2 import chi2_quantile
 from .design import BankDesign
@@ -43,6 +45,8 @@ BoolArray = NDArray[np.bool_]
 
 #: Placeholder variance of a measurement row that is absent (its H row is zero).
 _ABSENT_VAR = 1.0
+#: The Joseph update is symmetric up to rounding; it is re-symmetrised this often.
+_SYMMETRISE_EVERY = 16
 
 
 def predict(
@@ -82,32 +86,73 @@ def update(
     return x, 0.5 * (P + P.T), K, y, nis
 
 
-@dataclass(frozen=True, slots=True)
-class StepReport:
-    """What one online step did.
+def covariance_step(
+    phi: FloatArray, q: FloatArray, P: FloatArray, H: FloatArray, r: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One step of the covariance recursion alone: (K, P_pred, P_filt), all rows measured.
 
-    ``innovation`` (m,) is measurement minus prediction (zero on absent rows),
-    ``nis`` its normalised square y^T S^-1 y with ``dof`` active rows,
-    ``accepted`` False when the gate rejected the epoch (prediction only),
-    ``reinitialised`` True when an outage or a reset restarted the filter.
+    The Riccati part of :func:`predict` + :func:`update`, lean (a dozen
+    products): for gain schedules and the batch path. ``phi`` may be None
+    for no prediction (epoch 0).
+    """
+    dot = np.dot
+    P_pred = dot(dot(phi, P), phi.T)
+    P_pred += q
+    M = dot(P_pred, H.T)
+    S = dot(H, M)
+    S.flat[:: S.shape[0] + 1] += r
+    _, KT = _cho_solve(S, M.T)
+    K = KT.T
+    ikh = np.eye(P.shape[0]) - dot(K, H)
+    P_filt = dot(dot(ikh, P_pred), ikh.T)
+    P_filt += dot(K * r, KT)
+    P_filt += P_filt.T
+    P_filt *= 0.5
+    return K, P_pred, P_filt
+
+
+class StepReport(NamedTuple):
+    """What one online step did (an immutable value; a NamedTuple because it is made
+    every epoch on the hot path).
+
+    ``nis`` is the normalised innovation square y^T S^-1 y over the ``dof``
+    measured rows; ``accepted`` is False when the gate rejected the epoch (it
+    was only predicted); ``reinitialised`` True when an outage restarted the
+    filter. :attr:`innovation` is y (m,), measurement minus prediction, zero on
+    absent rows.
     """
 
-    innovation: FloatArray
     nis: float
     dof: int
     accepted: bool
     reinitialised: bool
+    raw_innovation: FloatArray  # y, or L^-1 y on the steady path (then colour = L)
+    colour: FloatArray | None = None
+
+    @property
+    def innovation(self) -> FloatArray:
+        """The innovation y (m,): measurement minus predicted measurement."""
+        if self.colour is None:
+            return self.raw_innovation
+        return np.asarray(self.colour @ self.raw_innovation, dtype=np.float64)
 
 
 @dataclass(frozen=True, slots=True)
 class _Steady:
-    """Cached steady-state step for one (dt, R, active rows) key."""
+    """The cached steady-state step for one (dt, R), all rows measured.
 
-    A: FloatArray  # (I - K H) Phi
-    K: FloatArray
-    C: FloatArray  # H Phi
-    S_inv: FloatArray
+    With v = [x; z], ``big`` @ v = [(I - K H) Phi x + K z; L^-1 (z - H Phi x)],
+    L the Cholesky factor of S: one product gives the new state and the
+    whitened innovation, whose square norm is the NIS.
+    """
+
+    dt_s: float
+    r_bytes: bytes
+    big: FloatArray
+    chol: FloatArray
+    v: FloatArray
     P: FloatArray
+    threshold: float
 
 
 class KalmanBank:
@@ -118,7 +163,7 @@ class KalmanBank:
     only predicted. ``outage_limit_s``: a dt longer than this re-initialises the
     filter (counted in :attr:`reinitialisations`). ``steady_rtol``: relative
     change of P between two identical steps below which P counts as converged
-    and the fast path takes over.
+    and the steady path takes over (P then stays at its converged value).
     """
 
     def __init__(
@@ -137,46 +182,54 @@ class KalmanBank:
         self._cache_size = cache_size
         self._transitions: dict[float, tuple[FloatArray, FloatArray]] = {}
         self._H = design.H
+        self._HT = np.ascontiguousarray(design.H.T)
+        self._eye = np.eye(design.n_states)
         self._m = design.n_meas
+        self._N = design.n_states
+        self._thresholds = [self._threshold(d) for d in range(self._m + 1)]
+        self._since_symmetrised = 0
         self.x, self.P = design.prior()
         self.started = False
         self.epochs = 0
         self.rejected = 0
         self.reinitialisations = 0
-        self._last_key: tuple[float, bytes, bytes] | None = None
-        self._steady_key: tuple[float, bytes, bytes] | None = None
+        self._last_key: tuple[float, bytes] | None = None
         self._steady: _Steady | None = None
 
     # -- state management -------------------------------------------------
     def reset(self, position_m: FloatArray | None = None) -> None:
         """Restart from the prior (diffuse position centred on ``position_m`` (axes,))."""
+        self._leave_steady()
         self.x, self.P = self.design.prior(position_m)
-        self._last_key = self._steady_key = None
-        self._steady = None
+        self._last_key = None
 
     def reset_error_state(self) -> None:
         """Forget the correlated error: u, u' back to their stationary prior, uncorrelated.
 
-        For a change of fix quality (autonomous -> DGPS -> RTK), whose error
-        process is a different one. The position keeps its estimate but takes
-        back the uncertainty it had lent to u.
+        For a change of fix quality (autonomous -> DGPS -> RTK), whose error is
+        a different process. The estimate of the antenna's true position and
+        its variance are kept: they do not depend on which error the receiver
+        happens to have; only the error state and its correlations restart.
         """
         if not self.design.augmented:
             return
+        self._leave_steady()
         n = self.design.n_per_axis
         for a, axis in enumerate(self.design.axes):
             assert axis.error is not None
             s = slice(a * n + 2, a * n + 4)
-            x0 = a * n
-            # the position estimate x was y - u; move u's estimate and variance into x
-            self.x[x0] += self.x[s.start]
-            self.P[x0, x0] += self.P[s.start, s.start] + 2.0 * self.P[x0, s.start]
             self.x[s] = 0.0
             self.P[s, :] = 0.0
             self.P[:, s] = 0.0
             self.P[s, s] = axis.error.stationary_covariance
-        self._last_key = self._steady_key = None
-        self._steady = None
+        self._last_key = None
+
+    def _leave_steady(self) -> None:
+        st = self._steady
+        if st is not None:
+            self.x = st.v[: self.design.n_states].copy()
+            self.P = st.P.copy()
+            self._steady = None
 
     def transition(self, dt_s: float) -> tuple[FloatArray, FloatArray]:
         """Dense (Phi, Q) for ``dt_s``, from a small cache keyed on dt rounded to 1 us."""
@@ -189,6 +242,11 @@ class KalmanBank:
             self._transitions[key] = hit
         return hit
 
+    def _threshold(self, dof: int) -> float:
+        if self.gate_probability is None or dof == 0:
+            return math.inf
+        return chi2_quantile(self.gate_probability, dof)
+
     # -- the step -----------------------------------------------------------
     def step(self, dt_s: float, z: FloatArray, r: FloatArray) -> StepReport:
         """One epoch: predict over ``dt_s`` and update with ``z`` (m,), NaN where absent.
@@ -196,7 +254,24 @@ class KalmanBank:
         ``r`` (m,) are the white-noise variances of the rows (m^2, m^2/s^2).
         The first step after construction or a reset does no prediction.
         """
-        active = ~np.isnan(z)
+        st = self._steady
+        if st is not None and dt_s == st.dt_s and r.tobytes() == st.r_bytes:
+            v = st.v
+            N = self.design.n_states
+            v[N:] = z
+            out = np.dot(st.big, v)
+            g = out[N:]
+            nis = float(np.dot(g, g))
+            if nis <= st.threshold:
+                self.epochs += 1
+                v[:N] = out[:N]
+                return StepReport(nis, self._m, True, False, g, st.chol)
+            # NaN (a row is absent) or a gate rejection: take the general path
+            self._leave_steady()
+        return self._step_general(dt_s, z, r)
+
+    def _step_general(self, dt_s: float, z: FloatArray, r: FloatArray) -> StepReport:
+        all_rows = not math.isnan(float(np.dot(z, z)))  # NaN marks an absent row
         reinit = False
         if not self.started:
             self.started = True
@@ -207,77 +282,101 @@ class KalmanBank:
             reinit = True
             dt_s = 0.0
         self.epochs += 1
-        if dt_s <= 0.0:
-            return self._general(None, z, r, active, reinit)
-        key = (round(dt_s, 6), r.tobytes(), active.tobytes())
-        if key == self._steady_key and self._steady is not None:
-            return self._fast(self._steady, z, active)
-        return self._general(key, z, r, active, reinit)
-
-    def _gate_ok(self, nis: float, dof: int) -> bool:
-        if self.gate_probability is None or dof == 0:
-            return True
-        return nis <= chi2_quantile(self.gate_probability, dof)
-
-    def _fast(self, st: _Steady, z: FloatArray, active: BoolArray) -> StepReport:
-        zz = np.where(active, z, 0.0)
-        y = np.where(active, zz - st.C @ self.x, 0.0)
-        nis = float(y @ st.S_inv @ y)
-        dof = int(active.sum())
-        if self._gate_ok(nis, dof):
-            self.x = st.A @ self.x + st.K @ zz
-            return StepReport(y, nis, dof, True, False)
-        # rejected: predict only; P leaves the steady state
-        phi, q = self.transition(self._steady_key[0] if self._steady_key else 0.0)
-        self.x, self.P = predict(phi, q, self.x, st.P)
-        self._steady_key = self._last_key = None
-        self._steady = None
-        self.rejected += 1
-        return StepReport(y, nis, dof, False, False)
-
-    def _general(
-        self,
-        key: tuple[float, bytes, bytes] | None,
-        z: FloatArray,
-        r: FloatArray,
-        active: BoolArray,
-        reinit: bool,
-    ) -> StepReport:
-        if key is None:
-            phi = np.eye(self.design.n_states)
-            x_pred, P_pred = self.x, self.P
+        dot = np.dot
+        m, N = self._m, self._N
+        # PX = [P_pred; x_pred^T] ((N+1) x N), so that one product with H^T gives
+        # M = P_pred H^T and (H x_pred)^T together.
+        PX = np.empty((N + 1, N))
+        if dt_s > 0.0:
+            phi, q = self.transition(dt_s)
+            G = dot(phi, self.P)
+            dot(G, phi.T, out=PX[:N])
+            PX[:N] += q
+            PX[N] = dot(phi, self.x)
         else:
-            phi, q = self.transition(key[0])
-            x_pred, P_pred = predict(phi, q, self.x, self.P)
-        x, P, K, y, nis = update(x_pred, P_pred, self._H, z, r, active)
-        dof = int(active.sum())
-        if not self._gate_ok(nis, dof):
-            self.x, self.P = x_pred, P_pred
+            phi = self._eye
+            PX[:N] = self.P
+            PX[N] = self.x
+        if all_rows:
+            H, HT, zz, rm = self._H, self._HT, z, r
+        else:
+            active = ~np.isnan(z)
+            H = self._H * active[:, None]
+            HT = np.ascontiguousarray(H.T)
+            zz = np.where(active, z, 0.0)
+            rm = np.where(active, r, _ABSENT_VAR)
+        F = dot(PX, HT)  # [M; (H x_pred)^T]
+        S = dot(H, F[:N])
+        S.flat[:: m + 1] += rm
+        y = np.subtract(zz, F[N], out=F[N])  # F^T is now [M^T | y]
+        chol, sol = _cho_solve(S, F.T)
+        nis = float(dot(y, sol[:, N]))
+        dof = m if all_rows else int(np.count_nonzero(active))
+        P_pred = PX[:N]
+        x_pred = PX[N]
+        if not nis <= self._thresholds[dof]:  # also rejects NaN
+            self.x, self.P = x_pred.copy(), P_pred.copy()
             self.rejected += 1
             self._last_key = None
-            return StepReport(y, nis, dof, False, reinit)
-        converged = (
-            key is not None
-            and key == self._last_key
-            and float(np.max(np.abs(P - self.P))) <= self.steady_rtol * float(np.max(np.abs(P)))
-        )
-        self.x, self.P = x, P
+            return StepReport(nis, dof, False, reinit, y.copy())
+        K = sol[:, :N].T
+        x = x_pred + dot(K, y)
+        # Joseph form: P = (I - K H) P_pred (I - K H)^T + K R K^T
+        ikh = self._eye - dot(K, H)
+        P = dot(dot(ikh, P_pred), ikh.T)
+        P += dot(K * rm, K.T)
+        self._since_symmetrised += 1
+        if self._since_symmetrised >= _SYMMETRISE_EVERY:
+            P += P.T
+            P *= 0.5
+            self._since_symmetrised = 0
+        y = y.copy()
+        key = (round(dt_s, 6), r.tobytes()) if (all_rows and dt_s > 0.0) else None
+        if key is not None and key == self._last_key:
+            change = float(np.abs(P - self.P).max())
+            if change <= self.steady_rtol * float(np.abs(P).max()):
+                P += P.T
+                P *= 0.5
+                self._enter_steady(dt_s, r, phi, K, H, chol, P, x)
+                return StepReport(nis, dof, True, reinit, y)
+        self.x = x
+        self.P = P
         self._last_key = key
-        if converged:
-            Hm = self._H * active[:, None]
-            rm = np.where(active, r, _ABSENT_VAR)
-            S = Hm @ P_pred @ Hm.T + np.diag(rm)
-            self._steady_key = key
-            self._steady = _Steady(
-                A=(np.eye(self.design.n_states) - K @ Hm) @ phi,
-                K=K,
-                C=Hm @ phi,
-                S_inv=np.linalg.inv(S),
-                P=P,
-            )
-        return StepReport(y, nis, dof, True, reinit)
+        return StepReport(nis, dof, True, reinit, y)
+
+    def _enter_steady(
+        self,
+        dt_s: float,
+        r: FloatArray,
+        phi: FloatArray,
+        K: FloatArray,
+        H: FloatArray,
+        chol: FloatArray,
+        P: FloatArray,
+        x: FloatArray,
+    ) -> None:
+        N, m = self.design.n_states, self._m
+        C = np.dot(H, phi)
+        chol = np.tril(chol)
+        l_inv = np.linalg.inv(chol)
+        big = np.zeros((N + m, N + m))
+        big[:N, :N] = np.dot(self._eye - np.dot(K, H), phi)
+        big[:N, N:] = K
+        big[N:, :N] = -np.dot(l_inv, C)
+        big[N:, N:] = l_inv
+        v = np.empty(N + m)
+        v[:N] = x
+        self.P = P
+        self._steady = _Steady(dt_s, r.tobytes(), big, chol, v, P, self._threshold(m))
+        self._last_key = None
+        self.x = v[:N]  # a view: the steady path updates it in place
 
     # -- read-outs ------------------------------------------------------------
+    @property
+    def steady(self) -> bool:
+        """True while the cached steady-state step is in use."""
+        return self._steady is not None
+
     @property
     def position_m(self) -> FloatArray:
         """Estimated antenna position per axis (axes,), metres in the filter's frame."""
@@ -293,6 +392,14 @@ class KalmanBank:
     def error_m(self) -> FloatArray:
         """Estimated correlated receiver error u per axis (axes,); empty for a standard bank."""
         return self.x[self.design.error_index]
+
+
+def _cho_solve(S: FloatArray, rhs: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(L, S^-1 rhs) with S = L L^T by LAPACK's dposv (only L's lower triangle is meaningful)."""
+    chol, sol, info = _dposv(S, rhs, lower=1)
+    if info != 0:
+        raise ModelError(f"innovation covariance is not positive definite (dposv info={info})")
+    return chol, sol
 
 
 # --------------------------------------------------------------------------

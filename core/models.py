@@ -80,7 +80,7 @@ class ErrorModel:
     @property
     def sigma_w(self) -> float:
         """sqrt of the driving-noise density, 2 beta^(3/2) sigma_u (m s^-3/2); Table 2's sigma_w."""
-        return 2.0 * self.beta_per_s**1.5 * self.sigma_u_m
+        return float(2.0 * self.beta_per_s**1.5 * self.sigma_u_m)
 
     @property
     def tau_star_s(self) -> float:
@@ -135,7 +135,7 @@ def _exp_moment(n: int, c: float, dt_s: float) -> float:
     for k in range(n + 1):
         partial += term
         term *= x / (k + 1)
-    return math.factorial(n) / c ** (n + 1) * (1.0 - math.exp(-x) * partial)
+    return float(math.factorial(n) / c ** (n + 1) * (1.0 - math.exp(-x) * partial))
 
 
 def vehicle_transition(model: VehicleModel, dt_s: float) -> tuple[FloatArray, FloatArray]:

@@ -19,6 +19,8 @@ from typing import Protocol, cast
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("markovgps.daemon.simulate_cmd", "compare filters on simulated sessions"),
     "record": ("markovgps.daemon.record_cmd", "record a receiver's raw bytes for replay"),
+    "calibrate": ("markovgps.daemon.calibrate_cmd", "error analysis of a static session"),
+    "decode": ("markovgps.daemon.decode_cmd", "print a recorded file's epochs as gpsd TPV JSON"),
 }
 
 

@@ -12,16 +12,16 @@ INSTALL_HINT = (
 )
 
 
-class PlotsUnavailable(MarkovGpsError):
+class PlotsUnavailableError(MarkovGpsError):
     """matplotlib is not installed."""
 
 
 def pyplot() -> Any:
-    """matplotlib.pyplot with the non-interactive Agg backend, or PlotsUnavailable."""
+    """matplotlib.pyplot with the non-interactive Agg backend, or PlotsUnavailableError."""
     try:
         import matplotlib
     except ImportError as exc:
-        raise PlotsUnavailable(INSTALL_HINT) from exc
+        raise PlotsUnavailableError(INSTALL_HINT) from exc
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

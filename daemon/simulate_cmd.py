@@ -14,7 +14,7 @@ from pathlib import Path
 
 from markovgps.core.comparison import AXES, FILTERS, SCENARIOS, Comparison, compare
 
-from .plotting import PlotsUnavailable, pyplot
+from .plotting import PlotsUnavailableError, pyplot
 
 # Table 3 of the paper (standard deviations, m; its caption says variance).
 PAPER_TABLE3 = {
@@ -140,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot is not None:
         try:
             write_plot(result, args.plot)
-        except PlotsUnavailable as exc:
+        except PlotsUnavailableError as exc:
             print(f"markovgps simulate: {exc}", file=sys.stderr)
             return 1
     return 0

@@ -1,0 +1,82 @@
+"""The measurement noise R of each epoch, and how a receiver's GST figures enter it.
+
+R models the *white* part V of the measurement error (MODEL.md section 5):
+the correlated part u is in the state. A receiver's own error estimates (NMEA
+GST, GSOF 12, TSIP sigmas) estimate its *total* error, u included, so they
+cannot be R. What they do carry is how the error level changes from epoch to
+epoch (geometry, satellites lost, multipath): the policy here uses them only
+as a *relative* scale of the configured white variances:
+
+    r_pos(axis) = sigma_p(axis)^2 * clip((gst(axis) / gst_ref(axis))^2, lo, hi)
+
+with ``gst_ref`` a slow running reference of the receiver's own figures (the
+exponential average of log GST over ``reference_time_s``, about ten minutes).
+A receiver whose GST is steady gets the configured R; a GST spike to three
+times its usual level makes that epoch's position count 1/9 as much. The
+clip bounds keep one absurd figure from disabling or dominating the filter.
+Velocity variances are not scaled (GST says nothing about Doppler).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ModelError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class GstScaler:
+    """Turns nominal white variances and a receiver's GST sigmas into one epoch's R.
+
+    ``sigma_p_m`` (axes,) and ``sigma_v_mps`` (axes,) are the configured white
+    sigmas; :meth:`variances` returns the row variances (2 * axes,) in the
+    bank's order [pos, vel] per axis.
+    """
+
+    sigma_p_m: tuple[float, ...]
+    sigma_v_mps: tuple[float, ...]
+    reference_time_s: float = 600.0
+    lo: float = 0.25
+    hi: float = 16.0
+    _log_ref: list[float] | None = field(default=None, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if len(self.sigma_p_m) != len(self.sigma_v_mps):
+            raise ModelError("sigma_p_m and sigma_v_mps need one value per axis")
+        if not 0.0 < self.lo <= 1.0 <= self.hi:
+            raise ModelError(f"need 0 < lo <= 1 <= hi, got lo={self.lo}, hi={self.hi}")
+        self._nominal = np.empty(2 * len(self.sigma_p_m))
+        self._nominal[0::2] = np.square(self.sigma_p_m)
+        self._nominal[1::2] = np.square(self.sigma_v_mps)
+
+    @property
+    def nominal(self) -> FloatArray:
+        """The configured white variances (2 * axes,), without any GST scaling."""
+        return self._nominal.copy()
+
+    def variances(self, gst_sigma_m: tuple[float | None, ...] | None, dt_s: float) -> FloatArray:
+        """This epoch's R diagonal; ``gst_sigma_m`` (axes,) or None when the receiver sent none."""
+        r = self._nominal.copy()
+        if gst_sigma_m is None:
+            return r
+        if self._log_ref is None:
+            self._log_ref = [math.nan] * len(self.sigma_p_m)
+        w = min(1.0, max(dt_s, 0.0) / self.reference_time_s)
+        for a, s in enumerate(gst_sigma_m):
+            if s is None or not s > 0.0 or not math.isfinite(s):
+                continue
+            ls = math.log(s)
+            ref = self._log_ref[a]
+            if math.isnan(ref):
+                self._log_ref[a] = ls
+                continue  # the first figure defines the reference: scale 1
+            scale = math.exp(2.0 * (ls - ref))
+            r[2 * a] *= min(self.hi, max(self.lo, scale))
+            self._log_ref[a] = ref + w * (ls - ref)
+        return r
