@@ -1,0 +1,145 @@
+"""The interface every byte source (serial, USB, TCP, replay) and epoch source (gpsd) offers.
+
+A source is synchronous and is driven by one reader thread:
+
+* ``open()`` acquires the device (raises :class:`~markovgps.core.errors.DeviceError`);
+* ``read(timeout_s)`` returns the next item, or ``None`` when nothing arrived within
+  ``timeout_s`` seconds (idle is not an error). It raises
+  :class:`~markovgps.core.errors.DeviceLostError` when the device went away (unplug, EOF,
+  connection reset; reopening may help) and :class:`~markovgps.core.errors.EndOfSourceError` when a
+  finite source (a replay) is done;
+* ``write(data)`` sends receiver set-up bytes (a replay discards them); it may be called from
+  another thread than the reader;
+* ``close()`` is idempotent and may be called from another thread to stop a blocked reader;
+* ``fileno()`` is a descriptor that becomes readable when ``read`` has data, for
+  ``loop.add_reader``; ``None`` when the OS gives none (USB, replay) or the source is closed.
+  It can change after a reopen, so query it again after a state change;
+* ``live`` is False for replays and simulations (the daemon then reports TPV status 8);
+* ``path`` is the string shown as gpsd's DEVICE ``path``.
+
+A :class:`ByteSource` yields :class:`Chunk` values (raw receiver bytes, never parsed here); an
+:class:`EpochSource` yields :class:`~markovgps.drivers.epoch.Epoch` values directly (an
+upstream gpsd speaks JSON, not receiver bytes).
+"""
+
+from __future__ import annotations
+
+import abc
+import threading
+import time
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Protocol, Self
+
+from ..epoch import Epoch
+
+
+@dataclass(frozen=True, slots=True)
+class Chunk:
+    """Raw bytes as they arrived, with their receive time.
+
+    ``rx_time_s`` is POSIX seconds: the wall clock at receipt for live sources, the recorded
+    receive time for replays of our recordings, a synthetic clock for other replays (see
+    :mod:`markovgps.drivers.sources.replay`).
+    """
+
+    data: bytes
+    rx_time_s: float
+
+
+class Clock(Protocol):
+    """Time for pacing: ``now_s()`` is monotonic seconds, ``wait_s(s)`` sleeps up to ``s``.
+
+    ``wait_s`` returns early (True) when the waiter was interrupted by ``interrupt()``.
+    Injected so that tests of pacing need not sleep or patch ``time``.
+    """
+
+    def now_s(self) -> float: ...
+
+    def wait_s(self, duration_s: float) -> bool: ...
+
+    def interrupt(self) -> None: ...
+
+    def reset(self) -> None: ...
+
+
+class MonotonicClock:
+    """The real clock: ``time.monotonic`` and an interruptible ``threading.Event`` wait."""
+
+    def __init__(self) -> None:
+        self._event = threading.Event()
+
+    def now_s(self) -> float:
+        return time.monotonic()
+
+    def wait_s(self, duration_s: float) -> bool:
+        if duration_s <= 0.0:
+            return self._event.is_set()
+        return self._event.wait(duration_s)
+
+    def interrupt(self) -> None:
+        self._event.set()
+
+    def reset(self) -> None:
+        self._event.clear()
+
+
+class SourceBase(abc.ABC):
+    """What byte and epoch sources have in common; a context manager (open on enter)."""
+
+    @property
+    @abc.abstractmethod
+    def path(self) -> str:
+        """The device path as gpsd's DEVICE ``path`` shows it (a device URI or tty path)."""
+
+    @property
+    def live(self) -> bool:
+        """False for replays and simulations."""
+        return True
+
+    @abc.abstractmethod
+    def open(self) -> None:
+        """Acquire the device; raises DeviceError (DeviceLostError if it may come back)."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Release the device; idempotent, callable from another thread."""
+
+    def write(self, data: bytes) -> None:
+        """Send bytes to the receiver (set-up commands). Default: unsupported, dropped."""
+        del data
+
+    def fileno(self) -> int | None:
+        """A readable-when-data descriptor for ``loop.add_reader``, or None."""
+        return None
+
+    def __enter__(self) -> Self:
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.path!r})"
+
+
+class ByteSource(SourceBase):
+    """A source of raw receiver bytes."""
+
+    @abc.abstractmethod
+    def read(self, timeout_s: float) -> Chunk | None:
+        """The next chunk, or None after ``timeout_s`` seconds of silence."""
+
+
+class EpochSource(SourceBase):
+    """A source of already decoded epochs (an upstream gpsd, a simulation)."""
+
+    @abc.abstractmethod
+    def read(self, timeout_s: float) -> Epoch | None:
+        """The next epoch, or None after ``timeout_s`` seconds without one."""

@@ -1,0 +1,266 @@
+"""Replay a file as if its bytes arrived from a receiver (``replay:PATH``).
+
+Three kinds of file, told apart by their first bytes:
+
+* **our recordings** (:mod:`markovgps.drivers.recording`): chunks are delivered exactly as
+  they were recorded, with their recorded receive times, paced by the gaps between those times
+  divided by ``speed``;
+* **gpsd logs** (leading ``#`` header lines, then raw bytes): the header is parsed (``header``,
+  ``date_text`` = the ``# Date:`` value, which gpsd uses to seed the century and GPS week
+  rollovers) and not delivered; the body is cut after each line end (LF) or every
+  ``chunk_bytes`` bytes, so NMEA arrives one sentence per chunk as gpsfake feeds it, and
+  paced at ``rate_bytes_per_s * speed`` since the file has no receive times. A
+  ``# Delay-Cookie: C SECONDS`` header cuts the body on the character C instead (C is
+  dropped) and paces one piece per SECONDS, as gpsfake does;
+* **plain captures** (anything else): like a gpsd log without a header.
+
+Receive times of files without them are synthetic: the ``# Date:`` day at 00:00 UTC (or 0.0)
+plus the bytes delivered so far divided by ``rate_bytes_per_s``. With ``loop`` > 1 (or
+forever) every pass continues the receive-time clock (recordings: plus one second between
+passes), so times never run backwards. After the last pass ``read`` raises
+:class:`~markovgps.core.errors.EndOfSourceError`. Replays are not live; ``write`` discards.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+import math
+import re
+from collections.abc import Iterator
+from pathlib import Path
+from typing import BinaryIO
+
+from markovgps.core.errors import DeviceError, EndOfSourceError, ProtocolError
+
+from ..recording import RecordingHeader, RecordingReader, looks_like_recording
+from .base import ByteSource, Chunk, Clock, MonotonicClock
+from .uri import ReplaySettings
+
+log = logging.getLogger(__name__)
+
+LOOP_GAP_S = 1.0  # receive-time gap inserted between passes of a recording
+_HEADER_SCAN_BYTES = 1 << 16
+_BLOCK_BYTES = 1 << 16
+_HEADER_KEY = re.compile(rb"^#\s*([A-Za-z][A-Za-z0-9_-]*):\s?(.*?)\s*$")
+
+
+class ReplaySource(ByteSource):
+    """A file replayed through the byte-source interface; see the module docstring."""
+
+    def __init__(
+        self, settings: ReplaySettings, clock: Clock | None = None, name: str | None = None
+    ) -> None:
+        self._settings = settings
+        self._clock = clock or MonotonicClock()
+        self._name = name or settings.path
+        self._file: BinaryIO | None = None
+        self._items: Iterator[tuple[Chunk, float]] | None = None
+        self._pending: tuple[Chunk, float] | None = None
+        self._due_s = 0.0
+        self.kind = ""  # "recording", "gpsd-log" or "capture", known after open()
+        self.header: dict[str, str] = {}
+        self.recording_header: RecordingHeader | None = None
+        self.passes = 0
+        self._body_offset = 0  # bytes of gpsd-log header before the body
+        self.torn_bytes = 0
+        self.skipped_bytes = 0
+
+    @property
+    def path(self) -> str:
+        return self._name
+
+    @property
+    def live(self) -> bool:
+        return False
+
+    @property
+    def date_text(self) -> str | None:
+        """The gpsd log's ``# Date:`` value (``yyyy-mm-dd``), or None."""
+        return self.header.get("Date")
+
+    def open(self) -> None:
+        path = Path(self._settings.path)
+        try:
+            with path.open("rb") as f:
+                head = f.read(_HEADER_SCAN_BYTES)
+        except OSError as err:
+            raise DeviceError(f"replay {path}: {err}") from err
+        if looks_like_recording(head):
+            self.kind = "recording"
+        elif head.startswith(b"#"):
+            self.kind = "gpsd-log"
+            self.header, self._body_offset = _parse_log_header(head)
+        else:
+            self.kind = "capture"
+        self._clock.reset()
+        self.passes = 0
+        self._items = self._all_passes()
+        self._pending = None
+        self._due_s = self._clock.now_s()
+        log.info("replaying %s (%s) at speed %g", path, self.kind, self._settings.speed)
+
+    def close(self) -> None:
+        self._clock.interrupt()
+        self._items = None
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def write(self, data: bytes) -> None:
+        log.debug("%s: replay ignores %d written bytes", self._name, len(data))
+
+    def read(self, timeout_s: float) -> Chunk | None:
+        if self._items is None:
+            raise EndOfSourceError(f"{self._name}: closed")
+        if self._pending is None:
+            try:
+                item = next(self._items, None)
+            except ValueError as err:  # the file was closed under us by close()
+                raise EndOfSourceError(f"{self._name}: closed") from err
+            if item is None:
+                self.close()
+                raise EndOfSourceError(f"{self._name}: end of replay after {self.passes} pass(es)")
+            chunk, delay_s = item
+            if not math.isinf(self._settings.speed):
+                self._due_s += delay_s / self._settings.speed
+            self._pending = (chunk, self._due_s)
+        chunk, due_s = self._pending
+        wait_s = due_s - self._clock.now_s()
+        if wait_s > 0.0:
+            if wait_s > timeout_s:
+                self._clock.wait_s(timeout_s)
+                return None
+            if self._clock.wait_s(wait_s):
+                return None  # interrupted by close()
+        self._pending = None
+        return chunk
+
+    # -- one pass over the file: (chunk, delay before it in recorded seconds) -----------------
+
+    def _all_passes(self) -> Iterator[tuple[Chunk, float]]:
+        offset_s = 0.0
+        recording = self.kind == "recording"
+        while self._settings.loop is None or self.passes < self._settings.loop:
+            first: tuple[float, float] | None = None  # (rx time, delay) of the pass's first chunk
+            last_rx_s = 0.0
+            passes = self._recording_pass if recording else self._bytes_pass
+            for chunk, delay_s in passes(LOOP_GAP_S if self.passes else 0.0):
+                if first is None:
+                    first = (chunk.rx_time_s, delay_s)
+                last_rx_s = chunk.rx_time_s
+                yield Chunk(chunk.data, chunk.rx_time_s + offset_s), delay_s
+            self.passes += 1
+            if first is None:
+                return  # an empty file: nothing to loop
+            offset_s += last_rx_s - first[0] + (LOOP_GAP_S if recording else first[1])
+
+    def _recording_pass(self, first_delay_s: float) -> Iterator[tuple[Chunk, float]]:
+        f = self._open_file()
+        try:
+            reader = RecordingReader(f)
+        except ProtocolError as err:
+            raise DeviceError(f"replay {self._settings.path}: {err}") from err
+        self.recording_header = reader.header
+        previous_s: float | None = None
+        for chunk in reader:
+            delay_s = first_delay_s if previous_s is None else chunk.rx_time_s - previous_s
+            previous_s = chunk.rx_time_s
+            yield chunk, max(0.0, delay_s)
+        if reader.torn_bytes or reader.skipped_bytes:
+            log.warning(
+                "%s: torn tail of %d bytes, %d corrupt bytes skipped",
+                self._settings.path,
+                reader.torn_bytes,
+                reader.skipped_bytes,
+            )
+        self.torn_bytes, self.skipped_bytes = reader.torn_bytes, reader.skipped_bytes
+
+    def _open_file(self) -> BinaryIO:
+        if self._file is not None:
+            self._file.close()
+        try:
+            self._file = open(self._settings.path, "rb")  # noqa: SIM115 -- closed by close()
+        except OSError as err:
+            raise DeviceError(f"replay {self._settings.path}: {err}") from err
+        return self._file
+
+    def _bytes_pass(self, first_delay_s: float) -> Iterator[tuple[Chunk, float]]:
+        del first_delay_s  # byte-paced passes follow on without a gap
+        f = self._open_file()
+        rate = self._settings.rate_bytes_per_s
+        start_s = _day_start_s(self.date_text)
+        f.seek(self._body_offset)
+        cookie = _delay_cookie(self.header.get("Delay-Cookie"))
+        if cookie is not None:
+            separator, piece_s = cookie
+            for k, piece in enumerate(p for p in f.read().split(separator) if p):
+                yield Chunk(piece, start_s + (k + 1) * piece_s), piece_s
+            return
+        sent = 0
+        for piece in _line_pieces(f, self._settings.chunk_bytes):
+            sent += len(piece)
+            yield Chunk(piece, start_s + sent / rate), len(piece) / rate
+
+
+def _parse_log_header(head: bytes) -> tuple[dict[str, str], int]:
+    """The ``# Key: value`` pairs of a gpsd log's leading comment lines, and their length."""
+    fields: dict[str, str] = {}
+    pos = 0
+    while pos < len(head) and head.startswith(b"#", pos):
+        end = head.find(b"\n", pos)
+        if end < 0:
+            break
+        match = _HEADER_KEY.match(head[pos:end].rstrip(b"\r"))
+        if match:
+            key = match.group(1).decode("ascii")
+            fields.setdefault(key, match.group(2).decode("utf-8", "replace"))
+        pos = end + 1
+    return fields, pos
+
+
+def _delay_cookie(value: str | None) -> tuple[bytes, float] | None:
+    if not value:
+        return None
+    parts = value.split()
+    try:
+        if len(parts) == 2 and len(parts[0]) == 1:
+            return parts[0].encode("latin-1"), float(parts[1])
+    except ValueError:
+        pass
+    log.warning("ignoring malformed Delay-Cookie header %r", value)
+    return None
+
+
+def _day_start_s(date_text: str | None) -> float:
+    if date_text:
+        try:
+            day = dt.date.fromisoformat(date_text.strip()[:10])
+            return dt.datetime(day.year, day.month, day.day, tzinfo=dt.UTC).timestamp()
+        except ValueError:
+            log.warning("ignoring unparsable # Date: %r", date_text)
+    return 0.0
+
+
+def _line_pieces(f: BinaryIO, chunk_bytes: int) -> Iterator[bytes]:
+    """The stream cut after each LF, and at least every ``chunk_bytes`` bytes."""
+    buf = b""
+    while True:
+        block = f.read(_BLOCK_BYTES)
+        buf += block
+        pos = 0
+        while True:
+            end = buf.find(b"\n", pos, pos + chunk_bytes)
+            if end >= 0:
+                cut = end + 1
+            elif len(buf) - pos >= chunk_bytes:
+                cut = pos + chunk_bytes
+            elif not block and pos < len(buf):
+                cut = len(buf)
+            else:
+                break
+            yield buf[pos:cut]
+            pos = cut
+        buf = buf[pos:]
+        if not block:
+            return
