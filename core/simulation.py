@@ -95,3 +95,48 @@ def simulate(
     z = states @ truth.H.T + v
     t_s = np.arange(epochs, dtype=np.float64) * dt_s
     return SimulatedSessions(t_s, states, z, tuple(int(x) for x in seeds))
+
+
+class StreamingSimulator:
+    """One seeded session, generated block by block without end (for the ``sim:`` receiver).
+
+    The same model as :func:`simulate`; the state carries over from block to
+    block, so the session is one continuous realisation. ``next_block(n)``
+    returns (states (n, N), z (n, m)).
+    """
+
+    def __init__(
+        self,
+        truth: BankDesign,
+        *,
+        initial_covariance: FloatArray,
+        white_var: FloatArray,
+        dt_s: float,
+        seed: int,
+    ) -> None:
+        if not truth.augmented:
+            raise ModelError("the true system must carry the error state (an augmented design)")
+        self.truth = truth
+        self.dt_s = dt_s
+        phi, q = truth.transition(dt_s)
+        self._phi_t = phi.T
+        self._q_sqrt_t = psd_sqrt(q).T
+        self._v_sigma = np.sqrt(np.asarray(white_var, dtype=np.float64))
+        self._rng = np.random.default_rng(seed)
+        self._state = psd_sqrt(initial_covariance) @ self._rng.standard_normal(truth.n_states)
+        self._started = False
+
+    def next_block(self, n: int) -> tuple[FloatArray, FloatArray]:
+        """The next ``n`` epochs: true states (n, N) and measurements (n, m)."""
+        N, m = self.truth.n_states, self.truth.n_meas
+        w = self._rng.standard_normal((n, N)) @ self._q_sqrt_t
+        v = self._rng.standard_normal((n, m)) * self._v_sigma
+        states = np.empty((n, N))
+        s = self._state
+        for k in range(n):
+            if self._started or k > 0:
+                s = s @ self._phi_t + w[k]
+            states[k] = s
+        self._started = True
+        self._state = s
+        return states, states @ self.truth.H.T + v
