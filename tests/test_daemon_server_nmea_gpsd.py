@@ -1,0 +1,133 @@
+"""Our plain-NMEA listener as a receiver for a real gpsd: gpsd reads our smoothed GGA/RMC/GST.
+
+A server thread serves :func:`markovgps.daemon.nmea_out.fix_sentences` on a loopback port every
+0.2 s; gpsd is started on ``tcp://`` that port, and its TPV and GST must carry our position and
+our 1-sigma figures.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import os
+import shutil
+import socket
+import subprocess
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from conftest import require
+from markovgps.daemon.gpsd_json import FixUncertainty
+from markovgps.daemon.nmea_out import fix_sentences
+from markovgps.daemon.server import GpsdServer
+from markovgps.drivers.epoch import Dops, Epoch, FixMode
+
+LAT_DEG, LON_DEG, ALT_MSL_M = -33.8567844, 151.2152967, 42.125
+UNCERTAINTY = FixUncertainty(sigma_e_m=0.7, sigma_n_m=1.2, sigma_u_m=2.5, cov_en_m2=0.1)
+
+
+class NmeaFeeder:
+    """Plain-NMEA listener in a background thread, publishing one fix every 0.2 s."""
+
+    def __init__(self) -> None:
+        self.port = 0
+        self._ready = threading.Event()
+        self._stop: asyncio.Event | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread = threading.Thread(target=lambda: asyncio.run(self._main()), daemon=True)
+
+    def __enter__(self) -> NmeaFeeder:
+        self._thread.start()
+        assert self._ready.wait(10.0)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        assert self._loop is not None and self._stop is not None
+        self._loop.call_soon_threadsafe(self._stop.set)
+        self._thread.join(10.0)
+
+    async def _main(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._stop = asyncio.Event()
+        server = GpsdServer()
+        self.port = await server.listen_nmea_tcp("127.0.0.1", 0)
+        self._ready.set()
+        while not self._stop.is_set():
+            epoch = Epoch(device="smoothed", time_s=round(time.time(), 1), mode=FixMode.FIX_3D,
+                          lat_deg=LAT_DEG, lon_deg=LON_DEG, alt_msl_m=ALT_MSL_M, geoid_sep_m=22.0,
+                          speed_mps=0.0, track_deg=0.0, satellites_used=9,
+                          dops=Dops(hdop=0.8))  # fmt: skip
+            server.publish_smoothed_nmea(fix_sentences(epoch, UNCERTAINTY))
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._stop.wait(), 0.2)
+        await server.close()
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+@pytest.fixture
+def gpsd_on_our_nmea(tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
+    search = os.pathsep.join([os.environ.get("PATH", ""), "/usr/sbin", "/sbin"])
+    gpsd = shutil.which("gpsd", path=search)
+    require(gpsd is not None, "gpsd is not installed (Debian package gpsd)")
+    assert gpsd is not None
+    control = Path(tmp_path_factory.mktemp("g")) / "gpsd.sock"
+    with NmeaFeeder() as feeder:
+        port = _free_port()
+        proc = subprocess.Popen(
+            [gpsd, "-N", "-n", "-S", str(port), "-F", str(control),
+             f"tcp://127.0.0.1:{feeder.port}"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        try:
+            yield port
+        finally:
+            proc.terminate()
+            proc.wait(10)
+
+
+def _gpsd_reports(
+    port: int, deadline_s: float = 20.0
+) -> tuple[dict[str, object], dict[str, object]]:
+    end = time.monotonic() + deadline_s
+    while True:
+        try:
+            conn = socket.create_connection(("127.0.0.1", port), timeout=5.0)
+            break
+        except OSError:
+            if time.monotonic() > end:
+                raise
+            time.sleep(0.05)
+    tpv: dict[str, object] | None = None
+    gst: dict[str, object] | None = None
+    with conn, conn.makefile("rb") as lines:
+        conn.sendall(b'?WATCH={"enable":true,"json":true}\n')
+        for raw in lines:
+            obj = json.loads(raw)
+            if obj["class"] == "TPV" and obj.get("mode") == 3 and "altMSL" in obj:
+                tpv = obj
+            elif obj["class"] == "GST" and "lat" in obj:
+                gst = obj
+            if (tpv and gst) or time.monotonic() > end:
+                break
+    assert tpv is not None and gst is not None, "gpsd reported no 3D fix and GST"
+    return tpv, gst
+
+
+def test_gpsd_reads_our_smoothed_nmea(gpsd_on_our_nmea: int) -> None:
+    tpv, gst = _gpsd_reports(gpsd_on_our_nmea)
+    assert tpv["lat"] == pytest.approx(LAT_DEG, abs=1e-9)
+    assert tpv["lon"] == pytest.approx(LON_DEG, abs=1e-9)
+    assert tpv["altMSL"] == pytest.approx(ALT_MSL_M, abs=1e-3)
+    assert (gst["lat"], gst["lon"], gst["alt"]) == (1.2, 0.7, 2.5)
+    major, minor = UNCERTAINTY.horizontal_principal_variances_m2()
+    assert gst["major"] == pytest.approx(major**0.5, abs=1e-3)
+    assert gst["minor"] == pytest.approx(minor**0.5, abs=1e-3)
