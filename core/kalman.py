@@ -202,6 +202,12 @@ class KalmanBank:
         self._leave_steady()
         self.x, self.P = self.design.prior(position_m)
         self._last_key = None
+        self.started = False
+
+    def shift_position(self, delta_m: FloatArray) -> None:
+        """Add ``delta_m`` (axes,) to the position estimates (a change of the frame's origin)."""
+        self._leave_steady()
+        self.x[self.design.position_index] += delta_m
 
     def reset_error_state(self) -> None:
         """Forget the correlated error: u, u' back to their stationary prior, uncorrelated.
@@ -278,6 +284,7 @@ class KalmanBank:
             dt_s = 0.0
         elif dt_s > self.outage_limit_s:
             self.reset()
+            self.started = True
             self.reinitialisations += 1
             reinit = True
             dt_s = 0.0

@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("markovgps.daemon.record_cmd", "record a receiver's raw bytes for replay"),
     "calibrate": ("markovgps.daemon.calibrate_cmd", "error analysis of a static session"),
     "decode": ("markovgps.daemon.decode_cmd", "print a recorded file's epochs as gpsd TPV JSON"),
+    "check-config": ("markovgps.daemon.check_config_cmd", "validate and print a configuration"),
 }
 
 

@@ -7,6 +7,7 @@ import math
 import pytest
 from markovgps.daemon import nmea_out
 from markovgps.daemon.gpsd_json import FixUncertainty
+from markovgps.drivers import nmea_out as nmea_writers
 from markovgps.drivers.epoch import Dops, Epoch, FixMode, FixStatus
 from pynmeagps import NMEAReader
 
@@ -58,7 +59,7 @@ def test_no_fix_gives_invalid_sentences_and_no_gst() -> None:
 
 @pytest.mark.parametrize("lat_deg", [0.0, 89.99999999, -0.5, 59.99999999999])
 def test_angles_never_print_60_minutes(lat_deg: float) -> None:
-    data = nmea_out.gga_sentence(time_s=0.0, lat_deg=lat_deg, lon_deg=179.999999999, quality=1)
+    data = nmea_writers.gga_sentence(time_s=0.0, lat_deg=lat_deg, lon_deg=179.999999999, quality=1)
     (gga,) = _parsed(data)
     assert gga.lat == pytest.approx(lat_deg, abs=1e-9)
     assert gga.lon == pytest.approx(179.999999999, abs=1e-9)
@@ -68,4 +69,4 @@ def test_angles_never_print_60_minutes(lat_deg: float) -> None:
 
 def test_checksum_matches_a_recorded_sentence() -> None:
     # $GPGST,131519.00,11,,,,0.70,0.49,1.1*53 from gpsd's nmea/isync.log
-    assert nmea_out.checksum("GPGST,131519.00,11,,,,0.70,0.49,1.1") == "53"
+    assert nmea_writers.checksum("GPGST,131519.00,11,,,,0.70,0.49,1.1") == "53"

@@ -79,6 +79,8 @@ option       meaning                                default
 ===========  =====================================  =======
 seed         random seed (integer)                  1
 motion       one of static, walk, drive             static
+speed        pace: real time times this; ``inf`` =  1
+             as fast as the reader takes epochs
 ===========  =====================================  =======
 """
 
@@ -159,6 +161,7 @@ class ReplaySettings:
 class SimSettings:
     seed: int = 1
     motion: str = "static"
+    speed: float = 1.0
 
 
 Settings = SerialSettings | UsbSettings | TcpSettings | GpsdSettings | ReplaySettings | SimSettings
@@ -286,7 +289,7 @@ VALID_OPTIONS: Mapping[str, tuple[str, ...]] = {
     "tcp": ("connect_timeout",),
     "gpsd": ("device", "connect_timeout"),
     "replay": ("speed", "loop", "rate", "chunk"),
-    "sim": ("seed", "motion"),
+    "sim": ("seed", "motion", "speed"),
 }
 
 
@@ -394,5 +397,6 @@ def parse(text: str) -> DeviceUri:
             motion=opts.get(
                 "motion", _choice(SIM_MOTIONS), "static", "one of " + ", ".join(SIM_MOTIONS)
             ),
+            speed=opts.get("speed", _positive_float, 1.0, "a number > 0 or inf"),
         )
     return DeviceUri(scheme=scheme, text=text, settings=settings)

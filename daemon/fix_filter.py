@@ -1,0 +1,350 @@
+"""The online filter as the daemon runs it: epochs in, smoothed fixes out.
+
+:class:`FixFilter` owns the local frame, the Kalman bank and the policies
+around it. Per epoch it turns the receiver's fix into the bank's measurement
+(east/north/up position and velocity in a local frame), steps the filter and
+returns a :class:`SmoothedFix`: the epoch with the filter's position and
+velocity in place of the receiver's, the covariance, and the filter's own
+state for the MARKOVGPS extension report.
+
+Policies (each counted in :class:`FilterCounters`):
+
+* **Frame**: local east/north/up at the first good fix (or a configured
+  point); after the estimate has moved more than ``reanchor_distance_m`` from
+  it, the frame is re-anchored at the current estimate (the state's position
+  is moved with it; the rotation between the two frames, 0.1 degree per
+  10 km, is neglected for velocity and error states).
+* **Velocity**: the receiver's ENU velocity when it gives one, else speed and
+  track (and climb) turned into east/north/up; missing parts are absent rows.
+* **2-D fixes**: the vertical rows are absent, so a held altitude never feeds
+  the vertical filter. **No fix**: the filter only predicts.
+* **Fix quality**: when the receiver's quality class changes (autonomous,
+  DGPS, RTK) the error state is re-initialised (``reset_on_quality_change``):
+  a different correction mode is a different error process. RTK fixes pass
+  through unsmoothed (``rtk_passthrough``): their error is centimetres, not
+  the metre-level process the model describes.
+* **Gate**: after ``reject_streak_reset`` consecutive rejected epochs the
+  error state restarts; after twice as many the whole filter restarts from the
+  next fix. A stuck filter therefore recovers instead of locking out.
+* **Gaps**: any dt is exact; a gap longer than ``outage_limit_s`` restarts
+  the filter (the bank does this).
+* **R**: the configured white variances, scaled per epoch by the receiver's
+  GST figures relative to their own running level (core/measurement.py).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from markovgps.core.design import BankDesign
+from markovgps.core.frames import LocalFrame
+from markovgps.core.kalman import KalmanBank, StepReport
+from markovgps.core.measurement import GstScaler
+from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
+from numpy.typing import NDArray
+
+from .gpsd_json import FilterReport, FixUncertainty
+
+FloatArray = NDArray[np.float64]
+
+_RTK = (FixStatus.RTK_FIXED, FixStatus.RTK_FLOAT)
+STATE_VERSION = 1
+
+
+def quality_class(status: FixStatus) -> str:
+    """The error-process class of a fix status: 'autonomous', 'dgps' or 'rtk'."""
+    if status in _RTK:
+        return "rtk"
+    if status is FixStatus.DGPS:
+        return "dgps"
+    return "autonomous"
+
+
+@dataclass(frozen=True, slots=True)
+class FilterSettings:
+    """What :class:`FixFilter` needs beyond the bank design (see the module docstring)."""
+
+    gate_probability: float | None = 0.9999
+    outage_limit_s: float = 30.0
+    reject_streak_reset: int = 10
+    rtk_passthrough: bool = True
+    reset_on_quality_change: bool = True
+    reanchor_distance_m: float = 10_000.0
+    reference: tuple[float, float, float] | None = None  # (lat_deg, lon_deg, alt_m), fixed frame
+
+
+@dataclass
+class FilterCounters:
+    """What the filter did since start (cumulative)."""
+
+    epochs: int = 0
+    filtered: int = 0
+    gated: int = 0
+    passed_through: int = 0
+    quality_resets: int = 0
+    streak_resets: int = 0
+    reanchors: int = 0
+    out_of_order: int = 0
+    restored: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class SmoothedFix:
+    """One epoch after the filter.
+
+    ``epoch`` is the fix to publish (filtered position/velocity, or the raw one
+    when ``filtered`` is False); ``raw`` the receiver's; ``uncertainty`` the
+    filter's 1-sigma covariance (None when not filtered); ``report`` the
+    extension members.
+    """
+
+    epoch: Epoch
+    raw: Epoch
+    filtered: bool
+    uncertainty: FixUncertainty | None
+    report: FilterReport | None
+
+
+def _height_m(epoch: Epoch) -> float | None:
+    """Ellipsoidal height where known, else MSL (+ geoid separation when given)."""
+    if epoch.alt_hae_m is not None:
+        return epoch.alt_hae_m
+    if epoch.alt_msl_m is not None:
+        return epoch.alt_msl_m + (epoch.geoid_sep_m or 0.0)
+    return None
+
+
+def _velocity_enu(epoch: Epoch) -> tuple[float, float, float]:
+    """(east, north, up) m/s, NaN where the receiver gave nothing."""
+    if epoch.vel_enu_mps is not None:
+        return epoch.vel_enu_mps
+    e = n = u = math.nan
+    if epoch.speed_mps is not None and epoch.track_deg is not None:
+        t = math.radians(epoch.track_deg)
+        e, n = epoch.speed_mps * math.sin(t), epoch.speed_mps * math.cos(t)
+    if epoch.climb_mps is not None:
+        u = epoch.climb_mps
+    return e, n, u
+
+
+class FixFilter:
+    """Epoch-by-epoch smoothing; see the module docstring for the policies."""
+
+    def __init__(self, design: BankDesign, scaler: GstScaler, settings: FilterSettings) -> None:
+        if design.n_axes != 3:
+            raise ValueError("the daemon filters three axes: east, north, up")
+        self.design = design
+        self.scaler = scaler
+        self.settings = settings
+        self.bank = KalmanBank(
+            design,
+            gate_probability=settings.gate_probability,
+            outage_limit_s=settings.outage_limit_s,
+        )
+        self.frame: LocalFrame | None = (
+            LocalFrame(*settings.reference) if settings.reference is not None else None
+        )
+        self.counters = FilterCounters()
+        self.last_time_s: float | None = None
+        self._quality: str | None = None
+        self._streak = 0
+        self._restore: tuple[dict[str, object], float, float] | None = None
+
+    # -- saved state -----------------------------------------------------------
+    def snapshot(self) -> dict[str, object] | None:
+        """The filter's state as plain JSON-able data (None before the first filtered fix)."""
+        if self.frame is None or self.last_time_s is None or not self.bank.started:
+            return None
+        return {
+            "version": STATE_VERSION,
+            "design": repr(self.design),
+            "time_s": self.last_time_s,
+            "reference": [self.frame.lat_deg, self.frame.lon_deg, self.frame.alt_m],
+            "x": [float(v) for v in self.bank.x],
+            "P": [[float(v) for v in row] for row in self.bank.P],
+        }
+
+    def restore(self, state: dict[str, object], *, max_age_s: float, max_distance_m: float) -> bool:
+        """Arm a saved state: it is applied at the first fix if it is younger than
+        ``max_age_s`` then and that fix lies within ``max_distance_m`` of its estimate.
+        Returns False (and arms nothing) for a state of another version or model."""
+        if state.get("version") != STATE_VERSION or state.get("design") != repr(self.design):
+            return False
+        self._restore = (state, max_age_s, max_distance_m)
+        return True
+
+    def _apply_restore(self, epoch: Epoch, height: float) -> None:
+        state, max_age_s, max_distance_m = self._restore or ({}, 0.0, 0.0)
+        self._restore = None
+        assert epoch.time_s is not None and epoch.lat_deg is not None
+        assert epoch.lon_deg is not None
+        try:
+            t_saved = float(state["time_s"])  # type: ignore[arg-type]
+            ref = [float(v) for v in state["reference"]]  # type: ignore[attr-defined]
+            x = np.array(state["x"], dtype=np.float64)
+            P = np.array(state["P"], dtype=np.float64)
+        except (KeyError, TypeError, ValueError):
+            return
+        N = self.design.n_states
+        age = epoch.time_s - t_saved
+        if not 0.0 < age <= max_age_s or x.shape != (N,) or P.shape != (N, N):
+            return
+        frame = LocalFrame(ref[0], ref[1], ref[2])
+        e, n, _ = frame.to_enu(epoch.lat_deg, epoch.lon_deg, height)
+        i = self.design.position_index
+        if math.hypot(float(e) - x[i[0]], float(n) - x[i[1]]) > max_distance_m:
+            return
+        phi, q = self.design.transition(age)
+        self.frame = frame
+        self.bank.x = phi @ x
+        self.bank.P = phi @ P @ phi.T + q
+        self.bank.started = False  # the next step only updates: the gap is predicted above
+        self.last_time_s = None
+        self.counters.restored = True
+
+    # -- the step ------------------------------------------------------------
+    def process(self, epoch: Epoch) -> SmoothedFix:
+        """Filter one epoch (any mode); never raises on receiver data."""
+        c = self.counters
+        c.epochs += 1
+        if epoch.time_s is None:
+            return self._raw(epoch)
+        if self.last_time_s is not None and epoch.time_s <= self.last_time_s:
+            c.out_of_order += 1
+            return self._raw(epoch)
+        height = _height_m(epoch)
+        if not epoch.has_position:
+            if self.last_time_s is not None and self.bank.started:
+                self._step(epoch.time_s, np.full(6, math.nan), None)
+            return self._raw(epoch)
+        assert epoch.lat_deg is not None and epoch.lon_deg is not None
+        quality = quality_class(epoch.status)
+        changed = self._quality is not None and quality != self._quality
+        if changed and self.settings.reset_on_quality_change:
+            self.bank.reset_error_state()
+            c.quality_resets += 1
+        self._quality = quality
+        if quality == "rtk" and self.settings.rtk_passthrough:
+            c.passed_through += 1
+            self._restart(epoch)  # resume from here when RTK is lost
+            return self._raw(epoch)
+        if self._restore is not None:
+            self._apply_restore(epoch, height or 0.0)
+        if self.frame is None:
+            self.frame = LocalFrame(epoch.lat_deg, epoch.lon_deg, height or 0.0)
+        e, n, u = self.frame.to_enu(epoch.lat_deg, epoch.lon_deg, height or 0.0)
+        ve, vn, vu = _velocity_enu(epoch)
+        vertical = epoch.mode >= FixMode.FIX_3D and height is not None
+        z = np.array(
+            [
+                float(e),
+                ve,
+                float(n),
+                vn,
+                float(u) if vertical else math.nan,
+                vu if vertical else math.nan,
+            ]
+        )
+        sig = epoch.sigmas
+        gst = None if sig is None else (sig.lon_m, sig.lat_m, sig.alt_m)
+        report = self._step(epoch.time_s, z, gst)
+        c.filtered += 1
+        if not report.accepted:
+            c.gated += 1
+            self._streak += 1
+            limit = self.settings.reject_streak_reset
+            if self._streak == limit:
+                self.bank.reset_error_state()
+                c.streak_resets += 1
+            elif self._streak >= 2 * limit:
+                # start again from this fix: it becomes the new filter's first epoch
+                self._restart(epoch)
+                self.last_time_s = None
+                c.streak_resets += 1
+                c.epochs -= 1
+                c.filtered -= 1
+                return self.process(epoch)
+        else:
+            self._streak = 0
+        self._maybe_reanchor()
+        return self._smoothed(epoch, report, z)
+
+    def _step(
+        self, time_s: float, z: FloatArray, gst: tuple[float | None, ...] | None
+    ) -> StepReport:
+        dt = 0.0 if self.last_time_s is None else time_s - self.last_time_s
+        self.last_time_s = time_s
+        r = self.scaler.variances(gst, dt)
+        return self.bank.step(dt, z, r)
+
+    def _restart(self, epoch: Epoch) -> None:
+        self.bank.reset()
+        self.frame = None if self.settings.reference is None else self.frame
+        self.last_time_s = epoch.time_s
+        self._streak = 0
+
+    def _maybe_reanchor(self) -> None:
+        if self.frame is None or self.settings.reference is not None:
+            return
+        pos = self.bank.position_m
+        if float(np.hypot(pos[0], pos[1])) <= self.settings.reanchor_distance_m:
+            return
+        lat, lon, alt = self.frame.to_geodetic(pos[0], pos[1], pos[2])
+        self.frame = LocalFrame(float(lat), float(lon), float(alt))
+        self.bank.shift_position(-pos)
+        self.counters.reanchors += 1
+
+    # -- outputs ---------------------------------------------------------------
+    def _raw(self, epoch: Epoch) -> SmoothedFix:
+        return SmoothedFix(epoch, epoch, False, None, None)
+
+    def _smoothed(self, epoch: Epoch, step: StepReport, z: FloatArray) -> SmoothedFix:
+        assert self.frame is not None
+        bank = self.bank
+        n = self.design.n_per_axis
+        x = bank.x
+        P = bank.P
+        pos = [x[a * n] for a in range(3)]
+        vel = (float(x[1]), float(x[n + 1]), float(x[2 * n + 1]))
+        lat, lon, alt = self.frame.to_geodetic(pos[0], pos[1], pos[2])
+        vertical = epoch.mode >= FixMode.FIX_3D
+        alt_hae = float(alt)
+        geoid = epoch.geoid_sep_m
+        fields: dict[str, object] = {
+            "lat_deg": float(lat),
+            "lon_deg": float(lon),
+            "vel_enu_mps": vel if vertical else (vel[0], vel[1], 0.0),
+            "speed_mps": None,
+            "track_deg": None,
+            "climb_mps": None,
+        }
+        if vertical:
+            if epoch.alt_hae_m is not None or geoid is not None:
+                fields["alt_hae_m"] = alt_hae
+                fields["alt_msl_m"] = None if geoid is None else alt_hae - geoid
+            else:  # the receiver gave MSL only: the filter ran on MSL heights
+                fields["alt_msl_m"] = alt_hae
+        smoothed = dataclasses.replace(epoch, **fields)  # type: ignore[arg-type]
+        i = [a * n for a in range(3)]
+        var = [float(P[j, j]) for j in i]
+        unc = FixUncertainty(
+            sigma_e_m=math.sqrt(var[0]),
+            sigma_n_m=math.sqrt(var[1]),
+            sigma_u_m=math.sqrt(var[2]) if vertical else None,
+            cov_en_m2=float(P[i[0], i[1]]),
+        )
+        err = bank.error_m
+        innov = step.innovation
+        report = FilterReport(
+            error_enu_m=(float(err[0]), float(err[1]), float(err[2])) if err.size else None,
+            sigma_enu_m=(unc.sigma_e_m, unc.sigma_n_m, math.sqrt(var[2])),
+            innovation_enu_m=(float(innov[0]), float(innov[2]), float(innov[4])),
+            nis=step.nis,
+            gated=not step.accepted,
+            gated_epochs=bank.rejected,
+            epochs=bank.epochs,
+        )
+        return SmoothedFix(smoothed, epoch, True, unc, report)

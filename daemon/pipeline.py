@@ -1,0 +1,249 @@
+"""The daemon's one pipeline: source -> decoder -> filter -> server.
+
+A reader thread blocks on the source (serial, USB, TCP, replay, sim, an
+upstream gpsd) and hands each item to the event loop, which decodes it,
+filters every completed epoch at once and publishes the results. Nothing here
+waits for a client: the server's publish calls only queue bytes (each client
+has a bounded queue; a client that stops reading is dropped).
+
+Per epoch, in this order (gpsd's order, so clients see the NMEA that caused a
+fix before the fix): the receiver's sentences to NMEA watchers, the TPV with
+the smoothed fix, the GST with the filter's 1-sigma figures, the MARKOVGPS
+extension object, and smoothed NMEA to the plain-NMEA listener. SKY objects
+are passed on as the receiver's satellite sentences complete them.
+
+A replayed or simulated source is marked TPV ``status`` 8 (simulated). After
+``silence_timeout_s`` without an epoch, one TPV with mode 1 says the fix is
+lost instead of letting clients coast on the last one. When the source is
+lost (unplugged, connection reset) the clients get DEVICE
+``activated: 0`` and a mode-1 TPV; when it is back, a DEVICE with its
+activation time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from markovgps.core.errors import DeviceError, EndOfSourceError, MarkovGpsError
+from markovgps.drivers.decoder import StreamDecoder
+from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
+from markovgps.drivers.framing import Frame
+from markovgps.drivers.sky import Sky
+from markovgps.drivers.sources.base import ByteSource, Chunk, EpochSource
+
+from . import gpsd_json
+from .fix_filter import FixFilter, SmoothedFix
+from .nmea_out import fix_sentences
+from .server import GpsdServer
+
+log = logging.getLogger(__name__)
+
+READ_TIMEOUT_S = 0.25
+
+
+@dataclass
+class PipelineCounters:
+    """What went through the pipeline (cumulative)."""
+
+    chunks: int = 0
+    epochs: int = 0
+    skies: int = 0
+    records: int = 0
+    silences: int = 0
+    errors: int = 0
+    source_losses: int = 0
+    last_epoch_mono_s: float | None = None
+    extra: dict[str, int] = field(default_factory=dict)
+
+
+class Pipeline:
+    """Runs one source through the decoder and the filter into ``server``.
+
+    ``truth`` (optional) maps an epoch time to the true (lat, lon, height) for
+    simulated sources; it goes into the extension object.
+    """
+
+    def __init__(
+        self,
+        source: ByteSource | EpochSource,
+        server: GpsdServer,
+        fix_filter: FixFilter,
+        *,
+        silence_timeout_s: float = 5.0,
+        truth: Callable[[float], tuple[float, float, float] | None] | None = None,
+        on_epoch: Callable[[SmoothedFix], None] | None = None,
+    ) -> None:
+        self.source = source
+        self.server = server
+        self.fix_filter = fix_filter
+        self.silence_timeout_s = silence_timeout_s
+        self.truth = truth
+        self.on_epoch = on_epoch
+        self.path = source.path
+        self.decoder = StreamDecoder(self.path, date_hint=getattr(source, "date_hint", None))
+        self.decoder.on_frame = self._on_frame
+        self.counters = PipelineCounters()
+        self.finished = asyncio.Event()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._silent = False
+        self._active = False
+
+    # -- lifecycle ---------------------------------------------------------
+    def start(self) -> None:
+        """Open the source in the reader thread and start delivering."""
+        self._loop = asyncio.get_running_loop()
+        self._thread = threading.Thread(target=self._reader, name="markovgps-reader", daemon=True)
+        self._thread.start()
+
+    async def stop(self) -> None:
+        """Stop the reader (closing the source unblocks it) and flush what is pending."""
+        self._stop.set()
+        with contextlib.suppress(Exception):
+            self.source.close()
+        if self._thread is not None:
+            await asyncio.to_thread(self._thread.join, 2.0)
+        self._deliver(self.decoder.flush())
+
+    def on_source_state(self, active: bool, path: str) -> None:
+        """State callback of a reconnecting source (called from the reader thread)."""
+        if self._loop is not None:
+            self._loop.call_soon_threadsafe(self._device_changed, active)
+
+    # -- reader thread -------------------------------------------------------
+    def _reader(self) -> None:
+        loop = self._loop
+        assert loop is not None
+        try:
+            self.source.open()
+        except DeviceError as exc:
+            log.error("%s: cannot open: %s", self.path, exc)
+            loop.call_soon_threadsafe(self.finished.set)
+            return
+        loop.call_soon_threadsafe(self._device_changed, True)
+        while not self._stop.is_set():
+            try:
+                item = self.source.read(READ_TIMEOUT_S)
+            except EndOfSourceError:
+                log.info("%s: end of source", self.path)
+                break
+            except DeviceError as exc:
+                log.error("%s: %s", self.path, exc)
+                break
+            if item is not None:
+                loop.call_soon_threadsafe(self._on_item, item)
+        loop.call_soon_threadsafe(self._finish)
+
+    def _finish(self) -> None:
+        self._deliver(self.decoder.flush())
+        if not self._stop.is_set():
+            self._device_changed(False)
+        self.finished.set()
+
+    # -- event loop side -------------------------------------------------------
+    def _on_item(self, item: Chunk | Epoch) -> None:
+        try:
+            if isinstance(item, Chunk):
+                self.counters.chunks += 1
+                self._deliver(self.decoder.feed(item.data, item.rx_time_s))
+            else:
+                self._deliver([item])
+        except MarkovGpsError as exc:  # never let one bad item stop the daemon
+            self.counters.errors += 1
+            log.warning("%s: item skipped: %s", self.path, exc)
+
+    def _on_frame(self, frame: Frame) -> None:
+        if frame.protocol == "nmea":
+            self.server.publish_nmea(frame.raw, device=self.path)
+        elif frame.protocol in {"tsip", "tsip1", "dcol"}:
+            self.server.publish_raw(frame.raw, device=self.path)
+
+    def _deliver(self, reports: list[object]) -> None:
+        for report in reports:
+            if isinstance(report, Epoch):
+                self._publish_epoch(report)
+            elif isinstance(report, Sky):
+                self.counters.skies += 1
+                sky = gpsd_json.sky_object(report)
+                if sky is not None:
+                    self.server.publish_sky(sky)
+            else:
+                self.counters.records += 1
+
+    def _publish_epoch(self, epoch: Epoch) -> None:
+        self.counters.epochs += 1
+        self.counters.last_epoch_mono_s = time.monotonic()
+        self._silent = False
+        smoothed = self.fix_filter.process(epoch)
+        status = None if self.source.live else FixStatus.SIMULATED
+        fix = smoothed.epoch
+        server = self.server
+        server.publish_tpv(
+            gpsd_json.tpv_object(
+                fix, device=self.path, uncertainty=smoothed.uncertainty, status=status
+            )
+        )
+        if smoothed.uncertainty is not None:
+            server.publish_gst(
+                gpsd_json.gst_from_uncertainty(
+                    smoothed.uncertainty, device=self.path, time_s=fix.time_s
+                )
+            )
+        elif epoch.sigmas is not None:
+            gst = gpsd_json.gst_object(epoch.sigmas, device=self.path, time_s=epoch.time_s)
+            if gst is not None:
+                server.publish_gst(gst)
+        if smoothed.report is not None:
+            ext: dict[str, Any] = gpsd_json.markovgps_object(
+                smoothed.report, raw=smoothed.raw, device=self.path
+            )
+            if self.truth is not None and epoch.time_s is not None:
+                true = self.truth(epoch.time_s)
+                if true is not None:
+                    ext.update(trueLat=true[0], trueLon=true[1], trueAlt=true[2])
+            server.publish_extension(ext)
+        if fix.mode >= FixMode.FIX_2D:
+            server.publish_smoothed_nmea(fix_sentences(fix, smoothed.uncertainty))
+        if self.on_epoch is not None:
+            self.on_epoch(smoothed)
+
+    def _device_changed(self, active: bool) -> None:
+        if active == self._active:
+            return
+        self._active = active
+        if not active:
+            self.counters.source_losses += 1
+        dev = gpsd_json.device_object(
+            self.path,
+            driver=self._driver_name(),
+            activated_s=time.time() if active else None,
+            deactivated=not active,
+            cycle_s=1.0,
+        )
+        self.server.device_changed(dev, activated=active)
+
+    def _driver_name(self) -> str:
+        frames = self.decoder.counters.frames
+        if not frames:
+            return "NMEA0183" if isinstance(self.source, ByteSource) else "gpsd"
+        top = max(frames, key=lambda k: frames[k])
+        return {"nmea": "NMEA0183", "tsip": "Trimble TSIP", "tsip1": "Trimble TSIPv1",
+                "dcol": "Trimble DCOL"}.get(top, top)  # fmt: skip
+
+    def check_silence(self) -> None:
+        """Called periodically: after the silence timeout, say the fix is lost (once)."""
+        last = self.counters.last_epoch_mono_s
+        if self._silent or last is None:
+            return
+        if time.monotonic() - last > self.silence_timeout_s:
+            self._silent = True
+            self.counters.silences += 1
+            self.server.publish_tpv(gpsd_json.tpv_no_fix(self.path, time_s=time.time()))

@@ -1,0 +1,188 @@
+"""The receiver-bytes-to-reports entry point: framer + protocol decoders + epoch assembly.
+
+:class:`StreamDecoder` is what every transport (serial, USB, TCP, replay) feeds: bytes in,
+reports out. One instance per device; it is incremental and never raises on bad input.
+
+* NMEA sentences -> :mod:`.nmea` -> :class:`.assembler.NmeaAssembler` -> :class:`.epoch.Epoch`
+  and :class:`.sky.Sky`
+* TSIP v0/v1 packets -> :class:`.tsip.TsipDecoder` -> Epoch and Sky
+* Trimble Data Collector packets -> :class:`.dcol.DcolDecoder` -> Epoch and DCOL/GSOF
+  records (raw measurements, ephemerides)
+* ``# Date: yyyy-mm-dd`` comment lines set the date hint (century of two-digit years,
+  GPS week rollover), as gpsd does for its regression logs; other comments are ignored.
+* DCOL link bytes (ACK/NAK/ENQ) between packets -> :class:`LinkEvent` (for the DCOL
+  handshake), counted in :attr:`DecoderCounters.link_events`.
+
+Reports are returned in stream order. ``flush()`` emits what is still pending (end of
+stream, or a receiver that went quiet). ``on_frame``, when set, is called with every frame
+(raw bytes as received) before it is decoded, e.g. to pass NMEA through to clients.
+"""
+
+from __future__ import annotations
+
+import logging
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import date
+
+from markovgps.core.errors import ProtocolError
+
+from .assembler import NmeaAssembler, cycle_key
+from .dcol import DcolDecoder
+from .epoch import Discards
+from .framing import Frame, Framer
+from .nmea import parse_sentence, sentence_address
+from .tsip import TsipDecoder
+
+log = logging.getLogger(__name__)
+
+DATE_COMMENT_PREFIX = b" Date: "
+MAX_CACHED_KEYS = 256
+
+
+LINK_NAMES = {0x05: "ENQ", 0x06: "ACK", 0x15: "NAK"}
+
+
+@dataclass(frozen=True, slots=True)
+class LinkEvent:
+    """A DCOL single-byte link reply seen between packets: ``"ACK"``, ``"NAK"`` or ``"ENQ"``."""
+
+    device: str
+    kind: str
+    rx_time_s: float | None
+
+
+@dataclass(slots=True)
+class DecoderCounters:
+    """What the decoder saw and threw away (cumulative)."""
+
+    bytes_in: int = 0
+    bytes_discarded: int = 0
+    bad_checksums: int = 0
+    unparsed: int = 0  # well-framed sentences/packets whose content could not be decoded
+    late_sentences: int = 0  # sentences/packets for an epoch already emitted
+    link_events: int = 0
+    frames: dict[str, int] = field(default_factory=dict)
+
+
+def parse_date_comment(payload: bytes) -> date | None:
+    """The date of a ``# Date: yyyy-mm-dd`` comment payload (text after ``#``), else None."""
+    if not payload.startswith(DATE_COMMENT_PREFIX):
+        return None
+    text = payload[len(DATE_COMMENT_PREFIX) :].strip()[:10].decode("ascii", "replace")
+    try:
+        return date.fromisoformat(text)
+    except ValueError:
+        return None
+
+
+class StreamDecoder:
+    """Bytes of one receiver in, :class:`.epoch.Epoch` / :class:`.sky.Sky` / records out."""
+
+    def __init__(self, device: str, date_hint: date | None = None) -> None:
+        self.device = device
+        self.date_hint = date_hint
+        self.framer = Framer()
+        self.nmea = NmeaAssembler(device, date_hint)
+        self.tsip = TsipDecoder(device, date_hint)
+        self.dcol = DcolDecoder(device)
+        self._unparsed = 0
+        self._link_events = 0
+        self._discards_seen = (-1, -1, -1)
+        self._keys: dict[bytes, str] = {}  # sentence address -> cycle key
+        # Called with every frame before it is decoded (e.g. to pass NMEA through raw).
+        self.on_frame: Callable[[Frame], None] | None = None
+
+    @property
+    def counters(self) -> DecoderCounters:
+        """A snapshot of the counters."""
+        stats = self.framer.stats
+        return DecoderCounters(
+            bytes_in=stats.bytes_in,
+            bytes_discarded=stats.bytes_discarded,
+            bad_checksums=stats.bad_checksums,
+            unparsed=self._unparsed + self.tsip.unparsed,
+            late_sentences=self.nmea.late_records + self.tsip.late_packets,
+            link_events=self._link_events,
+            frames=dict(stats.frames),
+        )
+
+    def feed(self, chunk: bytes, rx_time_s: float | None = None) -> list[object]:
+        """Reports completed by ``chunk`` (received at ``rx_time_s``, POSIX seconds)."""
+        frames = self.framer.feed(chunk, rx_time_s)
+        if not frames:
+            return []
+        return self._decode(frames)
+
+    def flush(self, *, end_of_stream: bool = True) -> list[object]:
+        """Emit the pending epochs.
+
+        At the end of the stream (the default) the framer gives up on an incomplete frame
+        first; for a timeout (``end_of_stream=False``, the line went quiet) the framer keeps
+        its bytes, in case the rest of the frame still arrives.
+        """
+        reports = self._decode(self.framer.flush()) if end_of_stream else []
+        reports.extend(self.nmea.flush())
+        reports.extend(self.tsip.flush())
+        return reports
+
+    def _cycle_key(self, payload: bytes) -> str:
+        """The cycle-learning key of a sentence (cached per address)."""
+        comma = payload.find(b",")
+        address = payload[:comma] if comma >= 0 else payload
+        key = self._keys.get(address)
+        if key is None:
+            key = cycle_key(sentence_address(payload))
+            if address != b"PTNL" and len(self._keys) < MAX_CACHED_KEYS:
+                self._keys[address] = key
+        return key
+
+    def _update_discards(self, frame: Frame) -> None:
+        """Give the assemblers the counters as of ``frame`` (for Epoch.discards)."""
+        seen = (frame.bytes_discarded, frame.bad_checksums, self._unparsed + self.tsip.unparsed)
+        if seen != self._discards_seen:
+            self._discards_seen = seen
+            discards = Discards(*seen)
+            self.nmea.discards = discards
+            self.tsip.discards = discards
+
+    def _decode(self, frames: list[Frame]) -> list[object]:
+        reports: list[object] = []
+        on_frame = self.on_frame
+        for frame in frames:
+            if on_frame is not None:
+                on_frame(frame)
+            self._update_discards(frame)
+            protocol = frame.protocol
+            if protocol == "nmea":
+                payload = frame.payload
+                try:
+                    record = parse_sentence(payload)
+                except ProtocolError as exc:
+                    self._unparsed += 1
+                    log.debug("%s: NMEA sentence skipped: %s", self.device, exc)
+                    continue
+                reports.extend(self.nmea.add(record, self._cycle_key(payload)))
+            elif protocol in {"tsip", "tsip1"}:
+                reports.extend(self.tsip.add(frame))
+            elif protocol == "dcol":
+                payload = frame.payload
+                try:
+                    reports.extend(
+                        self.dcol.feed(payload[0], payload[1], payload[3:], frame.rx_time_s)
+                    )
+                except (ProtocolError, ValueError, IndexError, struct.error) as exc:
+                    self._unparsed += 1
+                    log.warning("%s: DCOL packet 0x%02X skipped: %s", self.device, payload[1], exc)
+            elif protocol == "comment":
+                hint = parse_date_comment(frame.payload)
+                if hint is not None:
+                    self.date_hint = hint
+                    self.nmea.set_date_hint(hint)
+                    self.tsip.set_date_hint(hint)
+            elif protocol == "link":
+                self._link_events += 1
+                kind = LINK_NAMES[frame.raw[0]]
+                reports.append(LinkEvent(self.device, kind, frame.rx_time_s))
+        return reports

@@ -1,0 +1,143 @@
+"""The daemon's filter policies on epochs: sim receiver end to end, 2-D fixes, RTK, resets."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from markovgps.core.frames import LocalFrame
+from markovgps.core.measurement import GstScaler
+from markovgps.daemon.fix_filter import FilterSettings, FixFilter
+from markovgps.drivers.decoder import StreamDecoder
+from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
+from markovgps.drivers.sources.sim import (
+    SIM_SITE,
+    SIM_WHITE_SIGMA_M,
+    SIM_WHITE_SIGMA_MPS,
+    SimSource,
+    sim_design,
+)
+from markovgps.drivers.sources.uri import SimSettings
+
+
+def _filter(motion: str = "static", **settings: object) -> FixFilter:
+    scaler = GstScaler(SIM_WHITE_SIGMA_M, SIM_WHITE_SIGMA_MPS)
+    return FixFilter(sim_design(motion), scaler, FilterSettings(**settings))  # type: ignore[arg-type]
+
+
+def _sim_epochs(n: int, seed: int, motion: str = "static"):  # type: ignore[no-untyped-def]
+    src = SimSource(SimSettings(seed=seed, motion=motion, speed=math.inf))
+    src.open()
+    dec = StreamDecoder(src.path)
+    for _ in range(n):
+        chunk = src.read(1.0)
+        assert chunk is not None
+        for rep in dec.feed(chunk.data, chunk.rx_time_s):
+            if isinstance(rep, Epoch):
+                yield rep, src.truth(rep.time_s or 0.0)
+
+
+def test_sim_receiver_through_decoder_and_filter_is_consistent() -> None:
+    """The filter with the sim's true model: smoothed error well below raw, NEES ~ 1."""
+    ff = _filter("static", gate_probability=None)
+    frame = LocalFrame(*SIM_SITE)
+    raw_sq, sm_sq, nees = [], [], []
+    for k, (epoch, truth) in enumerate(_sim_epochs(5400, seed=4)):
+        out = ff.process(epoch)
+        assert out.filtered and out.uncertainty is not None and truth is not None
+        if k < 1800:
+            continue
+        te, tn, _ = frame.to_enu(*truth)
+        re, rn, _ = frame.to_enu(epoch.lat_deg, epoch.lon_deg, 0.0)
+        se, sn, _ = frame.to_enu(out.epoch.lat_deg, out.epoch.lon_deg, 0.0)
+        raw_sq.append((float(re) - float(te)) ** 2 + (float(rn) - float(tn)) ** 2)
+        sm_sq.append((float(se) - float(te)) ** 2 + (float(sn) - float(tn)) ** 2)
+        unc = out.uncertainty
+        nees.append(
+            (float(se) - float(te)) ** 2 / unc.sigma_e_m**2
+            + (float(sn) - float(tn)) ** 2 / unc.sigma_n_m**2
+        )
+    assert math.sqrt(np.mean(sm_sq)) < 0.6 * math.sqrt(np.mean(raw_sq))
+    assert 0.6 < float(np.mean(nees)) < 6.0  # 2 dof; one 1 h run: the error is a slow bias
+
+
+def _epoch(t: float, **kw: object) -> Epoch:
+    base = {
+        "device": "test",
+        "time_s": t,
+        "mode": FixMode.FIX_3D,
+        "status": FixStatus.AUTONOMOUS,
+        "lat_deg": 48.0,
+        "lon_deg": 11.0,
+        "alt_hae_m": 500.0,
+        "speed_mps": 0.0,
+        "track_deg": 0.0,
+    }
+    base.update(kw)
+    return Epoch(**base)  # type: ignore[arg-type]
+
+
+def test_2d_fix_does_not_feed_the_held_altitude() -> None:
+    ff = _filter()
+    for k in range(100):
+        ff.process(_epoch(1000.0 + k))
+    var_up = float(ff.bank.P[2 * 4, 2 * 4])
+    out = ff.process(_epoch(1100.0, mode=FixMode.FIX_2D, alt_hae_m=900.0))  # a stale altitude
+    assert out.filtered
+    assert float(ff.bank.P[8, 8]) >= var_up  # no vertical update
+    assert abs(float(ff.bank.x[8])) < 1.0  # the 400 m jump was not taken
+    assert out.uncertainty is not None and out.uncertainty.sigma_u_m is None
+
+
+def test_rtk_passes_through_and_quality_change_resets_error_state() -> None:
+    ff = _filter()
+    for k in range(50):
+        ff.process(_epoch(1000.0 + k))
+    out = ff.process(_epoch(1050.0, status=FixStatus.RTK_FIXED, lat_deg=48.00001))
+    assert not out.filtered and out.epoch.lat_deg == 48.00001
+    assert ff.counters.passed_through == 1 and ff.counters.quality_resets == 1
+    out = ff.process(_epoch(1051.0, status=FixStatus.DGPS))
+    assert out.filtered and ff.counters.quality_resets == 2
+
+
+def test_out_of_order_and_timeless_epochs_pass_raw() -> None:
+    ff = _filter()
+    ff.process(_epoch(1000.0))
+    assert not ff.process(_epoch(999.0)).filtered
+    assert not ff.process(_epoch(1000.0)).filtered
+    assert not ff.process(dataclasses.replace(_epoch(0.0), time_s=None)).filtered
+    assert ff.counters.out_of_order == 2
+
+
+def test_gate_streak_recovers_instead_of_locking_out() -> None:
+    ff = _filter(gate_probability=0.9999, reject_streak_reset=5)
+    for k in range(300):
+        ff.process(_epoch(1000.0 + k))
+    # the receiver jumps 200 m north and stays there (a new site, or a new error mode)
+    jumped = [ff.process(_epoch(1300.0 + k, lat_deg=48.0018)) for k in range(40)]
+    assert ff.counters.gated >= 5 and ff.counters.streak_resets >= 1
+    last = jumped[-1].epoch
+    assert last.lat_deg is not None and abs(last.lat_deg - 48.0018) < 2e-5  # followed within 2 m
+
+
+def test_state_snapshot_restores_at_an_agreeing_first_fix() -> None:
+    ff = _filter()
+    for k in range(600):
+        ff.process(_epoch(1000.0 + k))
+    state = ff.snapshot()
+    assert state is not None
+    fresh = _filter()
+    assert fresh.restore(state, max_age_s=3600.0, max_distance_m=50.0)
+    out = fresh.process(_epoch(1700.0))
+    assert fresh.counters.restored and out.uncertainty is not None
+    # far better than a cold start's first epoch (whose sigma is the raw error's)
+    assert out.uncertainty.sigma_e_m < 0.8 * math.hypot(1.5, 0.4)
+    other = _filter()
+    assert other.restore(state, max_age_s=3600.0, max_distance_m=50.0)
+    other.process(_epoch(1700.0, lat_deg=48.01))  # 1 km away: not restored
+    assert not other.counters.restored
+    stale = _filter()
+    stale.restore(state, max_age_s=60.0, max_distance_m=50.0)
+    stale.process(_epoch(1700.0))
+    assert not stale.counters.restored
