@@ -113,6 +113,16 @@ class Pipeline:
             await asyncio.to_thread(self._thread.join, 2.0)
         self._deliver(self.decoder.flush())
 
+    @property
+    def active(self) -> bool:
+        """True while the device is open and delivering."""
+        return self._active
+
+    @property
+    def reader_alive(self) -> bool:
+        """True while the reader thread runs."""
+        return self._thread is not None and self._thread.is_alive()
+
     def on_source_state(self, active: bool, path: str) -> None:
         """State callback of a reconnecting source (called from the reader thread)."""
         if self._loop is not None:
