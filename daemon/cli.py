@@ -22,7 +22,12 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate": ("markovgps.daemon.calibrate_cmd", "error analysis of a static session"),
     "decode": ("markovgps.daemon.decode_cmd", "print a recorded file's epochs as gpsd TPV JSON"),
     "check-config": ("markovgps.daemon.check_config_cmd", "validate and print a configuration"),
+    "run": ("markovgps.daemon.run_cmd", "run the daemon (the same as markovgpsd)"),
+    "watch": ("markovgps.daemon.watch_cmd", "print the smoothed fixes a daemon serves"),
 }
+
+
+LOG_LEVELS = ("debug", "info", "warning", "error")
 
 
 class _Command(Protocol):
@@ -39,14 +44,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--log-level",
-        default="info",
-        choices=["debug", "info", "warning", "error"],
-        help="logging threshold (default: info)",
+        default=None,
+        choices=LOG_LEVELS,
+        help="logging threshold (default: info, or the daemon's configured level)",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, (module_name, help_text) in COMMANDS.items():
         module = cast(_Command, importlib.import_module(module_name))
         sp = sub.add_parser(name, help=help_text, description=help_text)
+        sp.add_argument(  # also after the subcommand: markovgpsd --log-level debug
+            "--log-level", choices=LOG_LEVELS, default=argparse.SUPPRESS, help=argparse.SUPPRESS
+        )
         module.add_arguments(sp)
         sp.set_defaults(_module=module)
     return parser
@@ -57,7 +65,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(
-        level=getattr(logging, str(args.log_level).upper()),
+        level=getattr(logging, str(args.log_level or "info").upper()),
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )

@@ -14,14 +14,13 @@ import sys
 from markovgps.core.errors import ConfigError
 
 from .config import (
+    EX_CONFIG,
     add_config_arguments,
     load_daemon_config,
     overrides_from_args,
     resolve_config_path,
 )
 from .service import Service
-
-EX_CONFIG = 78
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,0 +1,692 @@
+"""The daemon's configuration: schema, built-in defaults, loading, validation, conversions.
+
+The schema *is* the frozen dataclasses below: one per TOML table, one field per key, the
+field's type saying what the key holds and its metadata how its value is checked (read by
+:mod:`.toml_schema`). Every key is documented, with its unit and default, in
+``config/markovgps.toml`` (which equals :data:`DEFAULTS`).
+
+Resolution (:func:`resolve_config_path`, :func:`load_daemon_config`): ``--config FILE``,
+else :data:`SYSTEM_CONFIG_PATH` when it exists, else the built-in defaults. A file may be
+partial: it is merged over the defaults table by table, key by key (an array replaces the
+default array whole). Naming ``motion.model`` without ``alpha_per_s``/``sigma_x_mps`` takes
+that model's values (:data:`MOTION_PRESETS`). Command-line flags go over the file
+(:func:`apply_overrides`).
+
+Validation reports every problem at once: :class:`ConfigInvalidError` (a
+:class:`~markovgps.core.errors.ConfigError`) carries one :class:`ConfigProblem` per bad key,
+each naming the file, the dotted key, what was expected and what was found; unknown keys
+are problems too, with a "did you mean" when a valid key is close. Loading never changes
+anything else, so a SIGHUP reload can call :func:`load_daemon_config` again and keep the
+old configuration when it raises.
+"""
+
+from __future__ import annotations
+
+import argparse
+import enum
+import ipaddress
+import os
+import re
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import tomli_w
+from markovgps.core.design import AxisDesign, BankDesign, VelocityModel
+from markovgps.core.errors import UriError
+from markovgps.core.measurement import GstScaler
+from markovgps.core.models import ErrorModel, VehicleModel
+from markovgps.drivers.sources import uri as device_uris
+
+from .toml_schema import (
+    CheckError,
+    ConfigInvalidError,
+    ConfigProblem,
+    Problems,
+    absolute_path,
+    build,
+    checks,
+    convert,
+    describe,
+    literal,
+    range_check,
+    tables_of,
+)
+
+if TYPE_CHECKING:
+    from markovgps.core.kalman import KalmanBank
+
+__all__ = [  # the API the daemon and the CLI use; the problem types are re-exported
+    "AXES",
+    "BUILT_IN",
+    "COMMAND_LINE",
+    "DEFAULTS",
+    "EX_CONFIG",
+    "MOTION_PRESETS",
+    "SYSTEM_CONFIG_PATH",
+    "Config",
+    "ConfigInvalidError",
+    "ConfigProblem",
+    "DeviceConfig",
+    "ErrorAxisConfig",
+    "ErrorConfig",
+    "ErrorSource",
+    "FilterConfig",
+    "FrameConfig",
+    "FrameReference",
+    "ListenConfig",
+    "LogConfig",
+    "LogLevel",
+    "MeasurementConfig",
+    "MotionConfig",
+    "MotionModel",
+    "Overrides",
+    "RecordingConfig",
+    "StateConfig",
+    "add_config_arguments",
+    "add_override_arguments",
+    "apply_overrides",
+    "bank_design",
+    "config_tables",
+    "dump_config",
+    "error_models",
+    "gst_scaler",
+    "is_loopback",
+    "kalman_bank",
+    "load_config",
+    "load_daemon_config",
+    "overrides_from_args",
+    "parse_config",
+    "parse_host_port",
+    "resolve_config_path",
+    "vehicle_model",
+    "white_sigmas",
+    "with_error_models",
+]
+
+#: Read when no ``--config`` is given and the file exists (systemd's ConfigurationDirectory).
+SYSTEM_CONFIG_PATH = Path("/etc/markovgps/markovgps.toml")
+#: The ``file`` of problems found in command-line flags.
+COMMAND_LINE = "command line"
+#: The ``file`` of a configuration made of the built-in defaults alone.
+BUILT_IN = "built-in defaults"
+#: sysexits.h EX_CONFIG: the exit status for an invalid configuration (systemd does not restart).
+EX_CONFIG = 78
+#: Longest Unix socket path (sun_path holds 108 bytes with the terminating NUL).
+_UNIX_PATH_MAX_BYTES = 107
+AXES = ("east", "north", "up")
+#: An IPv4 address or a host name (IPv6 addresses go in brackets).
+_HOST_NAME = re.compile(r"[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?")
+
+
+# -- value checks (field metadata) --
+
+_POSITIVE = range_check(0.0, low_open=True)
+_NON_NEGATIVE = range_check(0.0)
+_AT_LEAST_ONE = range_check(1)
+
+
+def _ordered_positive_pair(value: tuple[float, float]) -> None:
+    if not 0.0 < value[0] < value[1]:
+        raise CheckError("[low, high] with 0 < low < high")
+
+
+def _unix_socket_path(value: str) -> None:
+    absolute_path(value)
+    if len(os.fsencode(value)) > _UNIX_PATH_MAX_BYTES:
+        raise CheckError(f"a Unix socket path of at most {_UNIX_PATH_MAX_BYTES} bytes")
+
+
+def _device_uri(value: str) -> None:
+    try:
+        device_uris.parse(value)
+    except UriError as err:
+        schemes = ", ".join(s + ":" for s in device_uris.SCHEMES)
+        reason = str(err).removeprefix(f"{value!r}: ")
+        raise CheckError(f"a device URI ({schemes})", f"{literal(value)} ({reason})") from None
+
+
+def _hex_bytes(value: str) -> None:
+    try:
+        data = bytes.fromhex(value)
+    except ValueError:
+        data = b""
+    if not data:
+        raise CheckError('bytes as hex digits, e.g. "b5 62 06 01" or "b5620601"')
+
+
+def parse_host_port(text: str) -> tuple[str, int]:
+    """``"HOST:PORT"`` or ``"[IPv6]:PORT"`` -> (host without brackets, port); ValueError."""
+    if text.startswith("["):
+        host, bracket, rest = text[1:].partition("]")
+        if not bracket or not rest.startswith(":"):
+            raise ValueError(text)
+        ipaddress.IPv6Address(host)  # raises ValueError
+        port_text = rest[1:]
+    else:
+        host, _, port_text = text.rpartition(":")
+        if ":" in host or not _HOST_NAME.fullmatch(host):
+            raise ValueError(text)  # an IPv6 address needs brackets
+    if not host or not port_text.isdecimal() or not 0 <= int(port_text) <= 65535:
+        raise ValueError(text)
+    return host, int(port_text)
+
+
+def _host_port(value: str) -> None:
+    try:
+        parse_host_port(value)
+    except ValueError:
+        raise CheckError(
+            'HOST:PORT, e.g. "127.0.0.1:2948" or "[::1]:2948" (port 0..65535, 0 = any free)'
+        ) from None
+
+
+def is_loopback(host: str) -> bool:
+    """True for ``localhost`` and loopback IP literals (127.0.0.0/8, ::1)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name: not resolved here, so it counts as remote
+
+
+# -- the schema --
+
+
+class MotionModel(enum.StrEnum):
+    """The antenna's motion: a preset of :class:`MotionConfig`'s alpha and sigma_x."""
+
+    STATIC = "static"
+    QUASI_STATIC = "quasi-static"
+    VEHICLE = "vehicle"
+
+
+class FrameReference(enum.StrEnum):
+    """Where the local east/north/up frame is anchored."""
+
+    FIRST_FIX = "first-fix"
+    FIXED = "fixed"
+
+
+class ErrorSource(enum.StrEnum):
+    """Where the error models come from (``adaptive``: learnt online, within bounds)."""
+
+    CONFIGURED = "configured"
+    CALIBRATED = "calibrated"
+    ADAPTIVE = "adaptive"
+
+
+class LogLevel(enum.StrEnum):
+    """Logging threshold."""
+
+    DEBUG = "debug"
+    INFO = "info"
+    WARNING = "warning"
+    ERROR = "error"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DeviceConfig:
+    """``[device]``: the receiver. ``setup`` holds hex strings of bytes sent after each open."""
+
+    uri: str = field(default="serial:/dev/gps-markovgps?baud=9600", metadata=checks(_device_uri))
+    setup: tuple[str, ...] = field(default=(), metadata=checks(each=_hex_bytes))
+    silence_timeout_s: float = field(default=5.0, metadata=checks(_POSITIVE))
+
+    @property
+    def parsed_uri(self) -> device_uris.DeviceUri:
+        """The validated device URI (:func:`markovgps.drivers.sources.uri.parse`)."""
+        return device_uris.parse(self.uri)
+
+    @property
+    def setup_bytes(self) -> tuple[bytes, ...]:
+        """The setup messages as bytes, in order."""
+        return tuple(bytes.fromhex(text) for text in self.setup)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ListenConfig:
+    """``[listen]``: the gpsd-JSON listeners (``tcp``, ``unix``) and plain NMEA (``nmea_tcp``)."""
+
+    tcp: tuple[str, ...] = field(default=("127.0.0.1:2948",), metadata=checks(each=_host_port))
+    unix: tuple[str, ...] = field(
+        default=("/run/markovgps/markovgps.sock",), metadata=checks(each=_unix_socket_path)
+    )
+    nmea_tcp: tuple[str, ...] = field(default=(), metadata=checks(each=_host_port))
+    allow_remote: bool = False
+    max_clients: int = field(default=128, metadata=checks(_AT_LEAST_ONE))
+    client_queue_bytes: int = field(default=262144, metadata=checks(range_check(1024)))
+
+    @property
+    def tcp_endpoints(self) -> tuple[tuple[str, int], ...]:
+        """``tcp`` as (host, port) pairs, brackets of IPv6 hosts removed."""
+        return tuple(parse_host_port(text) for text in self.tcp)
+
+    @property
+    def nmea_tcp_endpoints(self) -> tuple[tuple[str, int], ...]:
+        """``nmea_tcp`` as (host, port) pairs."""
+        return tuple(parse_host_port(text) for text in self.nmea_tcp)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FrameConfig:
+    """``[frame]``: the local ENU frame. ``lat_deg``/``lon_deg``/``alt_m`` (WGS-84, height
+    above the ellipsoid) are needed for ``reference = "fixed"`` and unused otherwise."""
+
+    reference: FrameReference = FrameReference.FIRST_FIX
+    lat_deg: float | None = field(default=None, metadata=checks(range_check(-90.0, 90.0)))
+    lon_deg: float | None = field(default=None, metadata=checks(range_check(-180.0, 180.0)))
+    alt_m: float | None = field(default=None, metadata=checks(range_check(-11000.0, 100000.0)))
+    reanchor_distance_m: float = field(default=10000.0, metadata=checks(_POSITIVE))
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MotionConfig:
+    """``[motion]``: the vehicle model of MODEL.md section 3 (the same on every axis)."""
+
+    model: MotionModel = MotionModel.QUASI_STATIC
+    alpha_per_s: float = field(default=0.05, metadata=checks(_POSITIVE))
+    sigma_x_mps: float = field(default=0.03, metadata=checks(_NON_NEGATIVE))
+
+
+#: The alpha (1/s) and sigma_x (m/s) of each motion model.
+MOTION_PRESETS: Mapping[MotionModel, MotionConfig] = {
+    MotionModel.STATIC: MotionConfig(model=MotionModel.STATIC, alpha_per_s=1.0, sigma_x_mps=0.0),
+    MotionModel.QUASI_STATIC: MotionConfig(),
+    MotionModel.VEHICLE: MotionConfig(model=MotionModel.VEHICLE, alpha_per_s=0.02, sigma_x_mps=2.0),
+}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MeasurementConfig:
+    """``[measurement]``: the velocity model and the white noise V, per axis east/north/up."""
+
+    velocity: VelocityModel = VelocityModel.DOPPLER
+    sigma_p_m: tuple[float, float, float] = field(
+        default=(0.3, 0.3, 0.6), metadata=checks(each=_POSITIVE)
+    )
+    sigma_v_mps: tuple[float, float, float] = field(
+        default=(0.1, 0.1, 0.2), metadata=checks(each=_POSITIVE)
+    )
+    use_gst: bool = True
+    gst_reference_time_s: float = field(default=600.0, metadata=checks(_POSITIVE))
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ErrorAxisConfig:
+    """``[filter.error.<axis>]``: the second-order Gauss-Markov error (MODEL.md section 2)."""
+
+    beta_per_s: float = field(default=0.01, metadata=checks(_POSITIVE))
+    sigma_u_m: float = field(default=1.5, metadata=checks(_NON_NEGATIVE))
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ErrorConfig:
+    """``[filter.error]``: the per-axis error models and where they come from."""
+
+    source: ErrorSource = ErrorSource.CONFIGURED
+    adaptive_beta_range_per_s: tuple[float, float] = field(
+        default=(0.001, 0.1), metadata=checks(_ordered_positive_pair, _POSITIVE)
+    )
+    adaptive_sigma_u_range_m: tuple[float, float] = field(
+        default=(0.1, 50.0), metadata=checks(_ordered_positive_pair, _POSITIVE)
+    )
+    east: ErrorAxisConfig = field(default_factory=ErrorAxisConfig)
+    north: ErrorAxisConfig = field(default_factory=ErrorAxisConfig)
+    up: ErrorAxisConfig = field(default_factory=lambda: ErrorAxisConfig(sigma_u_m=3.0))
+
+    @property
+    def axes(self) -> tuple[ErrorAxisConfig, ErrorAxisConfig, ErrorAxisConfig]:
+        """(east, north, up)."""
+        return self.east, self.north, self.up
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FilterConfig:
+    """``[filter]``: the Kalman filter's gate, resets and error models."""
+
+    gate: bool = True
+    gate_probability: float = field(
+        default=0.9999, metadata=checks(range_check(0.0, 1.0, low_open=True, high_open=True))
+    )
+    outage_limit_s: float = field(default=30.0, metadata=checks(_POSITIVE))
+    reject_streak_reset: int = field(default=10, metadata=checks(_AT_LEAST_ONE))
+    rtk_passthrough: bool = True
+    reset_on_quality_change: bool = True
+    error: ErrorConfig = field(default_factory=ErrorConfig)
+
+    @property
+    def gate_probability_or_none(self) -> float | None:
+        """The gate probability for :class:`~markovgps.core.kalman.KalmanBank` (None: off)."""
+        return self.gate_probability if self.gate else None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class StateConfig:
+    """``[state]``: the filter state saved across restarts."""
+
+    directory: str = field(default="/var/lib/markovgps", metadata=checks(absolute_path))
+    save_interval_s: float = field(default=300.0, metadata=checks(_POSITIVE))
+    max_age_s: float = field(default=3600.0, metadata=checks(_POSITIVE))
+    max_distance_m: float = field(default=50.0, metadata=checks(_POSITIVE))
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RecordingConfig:
+    """``[recording]``: the daemon's own recording of the receiver's raw bytes."""
+
+    enabled: bool = False
+    directory: str = field(default="/var/lib/markovgps/recordings", metadata=checks(absolute_path))
+    rotate_bytes: int = field(default=64 * 1024 * 1024, metadata=checks(range_check(4096)))
+    rotate_s: float = field(default=86400.0, metadata=checks(_POSITIVE))
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LogConfig:
+    """``[log]``."""
+
+    level: LogLevel = LogLevel.INFO
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Config:
+    """The whole configuration; ``loaded_from`` is not a key: the file it came from."""
+
+    device: DeviceConfig = field(default_factory=DeviceConfig)
+    listen: ListenConfig = field(default_factory=ListenConfig)
+    frame: FrameConfig = field(default_factory=FrameConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    state: StateConfig = field(default_factory=StateConfig)
+    recording: RecordingConfig = field(default_factory=RecordingConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+    loaded_from: str = field(default=BUILT_IN, compare=False, metadata={"not_a_key": True})
+
+
+DEFAULTS = Config()
+
+
+# -- presets --
+
+
+def _motion_preset(cls: Any, given: Mapping[str, object], fallback: Any) -> Any:
+    """A ``[motion]`` table naming its model falls back to that model's alpha and sigma."""
+    model = given.get("model") if cls is MotionConfig else None
+    if isinstance(model, str) and model in tuple(MotionModel):
+        return MOTION_PRESETS[MotionModel(model)]
+    return fallback
+
+
+# -- checks across keys --
+
+
+def _check_listeners(
+    listen: ListenConfig, out: Problems, keys: Mapping[str, str] | None = None
+) -> None:
+    """Non-loopback hosts need ``allow_remote``; ``keys`` renames the keys (command line)."""
+    if listen.allow_remote:
+        return
+    for name in ("tcp", "nmea_tcp"):
+        for i, text in enumerate(getattr(listen, name)):
+            try:
+                host, _ = parse_host_port(text)
+            except ValueError:
+                continue  # reported already
+            if not is_loopback(host):
+                key = keys[name] if keys and name in keys else f"listen.{name}[{i}]"
+                out.add(
+                    key,
+                    "a loopback host (127.0.0.1, [::1], localhost) unless the configuration "
+                    "sets listen.allow_remote = true",
+                    describe(text),
+                )
+
+
+def _check_across(cfg: Config, out: Problems) -> None:
+    _check_listeners(cfg.listen, out)
+    frame = cfg.frame
+    if frame.reference is FrameReference.FIXED:
+        for name in ("lat_deg", "lon_deg", "alt_m"):
+            if getattr(frame, name) is None:
+                out.add(
+                    f"frame.{name}",
+                    'a number (required with frame.reference = "fixed")',
+                    "no value",
+                )
+    if cfg.measurement.velocity is VelocityModel.PAPER:
+        alpha = cfg.motion.alpha_per_s
+        for axis, error in zip(AXES, cfg.filter.error.axes, strict=True):
+            if abs(alpha - error.beta_per_s) <= 0.01 * max(alpha, error.beta_per_s):
+                out.add(
+                    "motion.alpha_per_s",
+                    f"a rate at least 1% away from filter.error.{axis}.beta_per_s = "
+                    f'{error.beta_per_s:g} (with measurement.velocity = "paper", alpha = beta '
+                    "makes motion and error inseparable, MODEL.md section 5)",
+                    describe(alpha),
+                )
+
+
+# -- loading --
+
+
+def resolve_config_path(
+    explicit: Path | None, system_path: Path = SYSTEM_CONFIG_PATH
+) -> Path | None:
+    """``explicit`` if given, else ``system_path`` when it exists, else None (the defaults)."""
+    if explicit is not None:
+        return explicit
+    return system_path if system_path.exists() else None
+
+
+def parse_config(tables: Mapping[str, Any], file: str = BUILT_IN) -> Config:
+    """The validated configuration of parsed TOML ``tables`` over :data:`DEFAULTS`.
+
+    Raises :class:`ConfigInvalidError` listing every problem (``file`` names the source).
+    """
+    out = Problems(file)
+    cfg: Config = build(Config, tables, DEFAULTS, out, preset=_motion_preset)
+    _check_across(cfg, out)
+    out.raise_if_any()
+    return replace(cfg, loaded_from=file)
+
+
+def load_config(path: Path | None) -> Config:
+    """The configuration in the TOML file ``path`` (None: the built-in defaults).
+
+    Raises :class:`ConfigInvalidError` for an unreadable file, bad TOML or invalid keys; it
+    changes nothing, so a reload can keep the old configuration when this raises.
+    """
+    if path is None:
+        return DEFAULTS
+    out = Problems(str(path))
+    try:
+        with path.open("rb") as stream:
+            tables = tomllib.load(stream)
+    except OSError as err:
+        out.add("", "a readable TOML file", err.strerror or str(err))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        out.add("", "valid TOML (UTF-8)", str(err))
+    out.raise_if_any()
+    return parse_config(tables, str(path))
+
+
+# -- command-line overrides --
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Overrides:
+    """Command-line values that go over the file.
+
+    ``listen`` (``--listen``, repeatable) replaces the configured gpsd-JSON listeners
+    (``listen.tcp`` and ``listen.unix``; plain NMEA stays): ``tcp://HOST:PORT``,
+    ``tcp://[IPv6]:PORT`` or ``unix:PATH`` (a relative PATH is made absolute).
+    """
+
+    device_uri: str | None = None
+    listen: tuple[str, ...] = ()
+    log_level: str | None = None
+
+
+def apply_overrides(cfg: Config, overrides: Overrides) -> Config:
+    """``cfg`` with the command-line values; ConfigInvalidError (file "command line")."""
+    out = Problems(COMMAND_LINE)
+    device, listen, log = cfg.device, cfg.listen, cfg.log
+    if overrides.device_uri is not None:
+        try:
+            _device_uri(overrides.device_uri)
+            device = replace(device, uri=overrides.device_uri)
+        except CheckError as bad:
+            out.add("--device", bad.expected, bad.found or describe(overrides.device_uri))
+    if overrides.listen:
+        tcp: list[str] = []
+        unix: list[str] = []
+        for text in overrides.listen:
+            try:
+                _listen_address(text, tcp, unix)
+            except CheckError as bad:
+                out.add("--listen", bad.expected, describe(text))
+        listen = replace(listen, tcp=tuple(tcp), unix=tuple(unix))
+        _check_listeners(listen, out, {"tcp": "--listen"})
+    if overrides.log_level is not None:
+        level = convert(LogLevel, overrides.log_level, "--log-level", out)
+        if isinstance(level, LogLevel):
+            log = replace(log, level=level)
+    out.raise_if_any()
+    return replace(cfg, device=device, listen=listen, log=log)
+
+
+def _listen_address(text: str, tcp: list[str], unix: list[str]) -> None:
+    scheme, colon, rest = text.partition(":")
+    if scheme == "tcp" and rest.startswith("//"):
+        _host_port(rest[2:])
+        tcp.append(rest[2:])
+        return
+    if scheme == "unix" and colon and rest:
+        path = os.path.abspath(rest)
+        _unix_socket_path(path)
+        unix.append(path)
+        return
+    raise CheckError("tcp://HOST:PORT, tcp://[IPv6]:PORT or unix:PATH")
+
+
+def add_override_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--device URI`` and ``--listen ADDRESS`` (repeatable): see :class:`Overrides`."""
+    parser.add_argument(
+        "--device", metavar="URI", default=None, help="device URI (overrides device.uri)"
+    )
+    parser.add_argument(
+        "--listen",
+        metavar="ADDRESS",
+        action="append",
+        default=[],
+        help="tcp://HOST:PORT, tcp://[::1]:PORT or unix:PATH; repeatable; replaces the "
+        "configured gpsd-JSON listeners (listen.tcp, listen.unix)",
+    )
+
+
+def add_config_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--config FILE`` and the overrides of :func:`add_override_arguments`."""
+    parser.add_argument(
+        "--config",
+        metavar="FILE",
+        type=Path,
+        default=None,
+        help=f"configuration file (default: {SYSTEM_CONFIG_PATH} when it exists, "
+        "else the built-in defaults)",
+    )
+    add_override_arguments(parser)
+
+
+def overrides_from_args(args: argparse.Namespace, log_level: str | None = None) -> Overrides:
+    """The :class:`Overrides` of parsed ``--device``/``--listen`` (and a log level, if any)."""
+    return Overrides(device_uri=args.device, listen=tuple(args.listen or ()), log_level=log_level)
+
+
+def load_daemon_config(
+    explicit: Path | None,
+    overrides: Overrides = Overrides(),
+    system_path: Path = SYSTEM_CONFIG_PATH,
+) -> Config:
+    """Resolve, load, validate and override: the daemon's configuration (start and SIGHUP).
+
+    Raises :class:`ConfigInvalidError`; the caller keeps its old configuration then (or exits
+    with :data:`EX_CONFIG` at start).
+    """
+    return apply_overrides(load_config(resolve_config_path(explicit, system_path)), overrides)
+
+
+# -- writing --
+
+
+def config_tables(cfg: Config) -> dict[str, Any]:
+    """``cfg`` as TOML tables: every key that has a value (unset optional keys are left out)."""
+    return tables_of(cfg)
+
+
+def with_error_models(
+    cfg: Config,
+    models: Sequence[ErrorModel],
+    source: ErrorSource = ErrorSource.CALIBRATED,
+) -> Config:
+    """``cfg`` with the error models (east, north, up) replaced, e.g. by a calibration."""
+    east, north, up = (
+        ErrorAxisConfig(beta_per_s=m.beta_per_s, sigma_u_m=m.sigma_u_m) for m in models
+    )
+    error = replace(cfg.filter.error, source=source, east=east, north=north, up=up)
+    return replace(cfg, filter=replace(cfg.filter, error=error))
+
+
+def dump_config(cfg: Config) -> str:
+    """A complete TOML file of ``cfg`` (every key) that :func:`load_config` reads back equal."""
+    return tomli_w.dumps(config_tables(cfg))
+
+
+# -- conversions to the core --
+
+
+def vehicle_model(cfg: Config) -> VehicleModel:
+    """The motion model of every axis."""
+    return VehicleModel(cfg.motion.alpha_per_s, cfg.motion.sigma_x_mps)
+
+
+def error_models(cfg: Config) -> tuple[ErrorModel, ErrorModel, ErrorModel]:
+    """The configured error models (east, north, up)."""
+    e, n, u = (ErrorModel(a.beta_per_s, a.sigma_u_m) for a in cfg.filter.error.axes)
+    return e, n, u
+
+
+def bank_design(cfg: Config) -> BankDesign:
+    """The augmented filter bank: axes east, north, up with the motion and error models."""
+    vehicle = vehicle_model(cfg)
+    axes = tuple(AxisDesign(vehicle, error) for error in error_models(cfg))
+    return BankDesign(axes, cfg.measurement.velocity)
+
+
+def white_sigmas(cfg: Config) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(sigma_p_m, sigma_v_mps): the white-noise sigmas per axis east, north, up (m, m/s)."""
+    return cfg.measurement.sigma_p_m, cfg.measurement.sigma_v_mps
+
+
+def gst_scaler(cfg: Config) -> GstScaler:
+    """The R policy of :mod:`markovgps.core.measurement` with the configured white sigmas.
+
+    With ``measurement.use_gst = false`` the caller passes no GST figures
+    (``variances(None, dt_s)``), which gives the configured R unscaled.
+    """
+    sigma_p_m, sigma_v_mps = white_sigmas(cfg)
+    return GstScaler(sigma_p_m, sigma_v_mps, cfg.measurement.gst_reference_time_s)
+
+
+def kalman_bank(cfg: Config) -> KalmanBank:
+    """A fresh online filter for ``cfg``: :func:`bank_design`, the gate and the outage limit."""
+    from markovgps.core.kalman import KalmanBank  # scipy: off the path of check-config
+
+    return KalmanBank(
+        bank_design(cfg),
+        gate_probability=cfg.filter.gate_probability_or_none,
+        outage_limit_s=cfg.filter.outage_limit_s,
+    )
