@@ -1,0 +1,252 @@
+"""The whole daemon as a process: sim and serial receivers, real clients, signals, state.
+
+Each test starts ``markovgps run`` as a subprocess on loopback with its own
+configuration file (state in a temporary directory, no Unix socket in /run) and
+stops it with SIGTERM, which must end it with status 0 within 2 seconds.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import pty
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+from conftest import require_program
+from markovgps.drivers.sources.sim import SimSource
+from markovgps.drivers.sources.uri import SimSettings
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def _config(tmp: Path, port: int, device: str, extra: str = "") -> Path:
+    path = tmp / "markovgps.toml"
+    path.write_text(
+        f"""
+[device]
+uri = "{device}"
+silence_timeout_s = 2.0
+[listen]
+tcp = ["127.0.0.1:{port}"]
+unix = []
+[state]
+directory = "{tmp / "state"}"
+save_interval_s = 1.0
+{extra}
+"""
+    )
+    return path
+
+
+@contextlib.contextmanager
+def daemon(config: Path) -> Iterator[subprocess.Popen[str]]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "markovgps.daemon.cli", "run", "--config", str(config)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(5)
+
+
+def _stop(proc: subprocess.Popen[str]) -> str:
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    status = proc.wait(5)
+    elapsed = time.monotonic() - t0
+    out = proc.stdout.read() if proc.stdout else ""
+    assert status == 0, out
+    assert elapsed < 2.0, f"SIGTERM took {elapsed:.2f} s"
+    return out
+
+
+class Client:
+    """A raw gpsd-protocol client that collects every object it receives."""
+
+    def __init__(self, port: int, timeout_s: float = 15.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                self.sock = socket.create_connection(("127.0.0.1", port), 2.0)
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
+        self.sock.settimeout(1.0)
+        self.sock.sendall(b'?WATCH={"enable":true,"json":true};\n')
+        self.objects: list[dict[str, object]] = []
+        self._buf = b""
+
+    def until(self, pred, timeout_s: float = 20.0) -> list[dict[str, object]]:  # type: ignore[no-untyped-def]
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if pred(self.objects):
+                return self.objects
+            try:
+                data = self.sock.recv(65536)
+            except TimeoutError:
+                continue
+            if not data:
+                break
+            self._buf += data
+            *lines, self._buf = self._buf.split(b"\r\n")
+            self.objects += [json.loads(line) for line in lines if line]
+        raise AssertionError(f"condition not met; last objects: {self.objects[-5:]}")
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _tpvs(objs: list[dict[str, object]], mode: int = 3) -> list[dict[str, object]]:
+    return [o for o in objs if o.get("class") == "TPV" and o.get("mode") == mode]
+
+
+def test_sim_daemon_serves_gpspipe_and_stops_on_sigterm(tmp_path: Path) -> None:
+    gpspipe = require_program("gpspipe")
+    port = _free_port()
+    with daemon(_config(tmp_path, port, "sim:?seed=2&speed=10")) as proc:
+        client = Client(port)
+        objs = client.until(lambda o: len(_tpvs(o)) >= 5)
+        tpv = _tpvs(objs)[-1]
+        assert tpv["status"] == 8  # simulated: no client can take it for a live fix
+        assert {"epx", "epy", "epv", "eph"} <= set(tpv)
+        assert any(o.get("class") == "MARKOVGPS" and "trueLat" in o for o in objs)
+        assert any(o.get("class") == "GST" for o in objs)
+        out = subprocess.run(
+            [gpspipe, "-w", "-n", "12", f"127.0.0.1:{port}"],
+            capture_output=True,
+            text=True,
+            timeout=30,
+            check=True,
+        ).stdout
+        lines = [json.loads(x) for x in out.splitlines() if x.startswith("{")]
+        assert any(o["class"] == "TPV" and o.get("mode") == 3 for o in lines)
+        client.close()
+        time.sleep(1.5)  # one save interval
+        _stop(proc)
+    state = json.loads((tmp_path / "state" / "filter-state.json").read_text())
+    assert state["version"] == 1 and len(state["x"]) == 12
+
+
+def test_bad_configuration_exits_78_naming_file_and_key(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[filter]\ngate_probability = 2.0\n[motion]\nmodle = "static"\n')
+    res = subprocess.run(
+        [sys.executable, "-m", "markovgps.daemon.cli", "run", "--config", str(bad)],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
+    assert res.returncode == 78
+    assert str(bad) in res.stderr and "filter.gate_probability" in res.stderr
+    assert "motion.modle" in res.stderr and "model" in res.stderr
+
+
+def test_sighup_keeps_running_on_a_bad_file_and_applies_a_good_one(tmp_path: Path) -> None:
+    port = _free_port()
+    config = _config(tmp_path, port, "sim:?seed=3&speed=10")
+    with daemon(config) as proc:
+        client = Client(port)
+        client.until(lambda o: len(_tpvs(o)) >= 2)
+        good = config.read_text()
+        config.write_text(good + "\n[filter]\ngate_probability = -1\n")
+        proc.send_signal(signal.SIGHUP)
+        n = len(_tpvs(client.objects))
+        client.until(lambda o: len(_tpvs(o)) >= n + 3)  # still serving
+        config.write_text(good.replace("silence_timeout_s = 2.0", "silence_timeout_s = 3.0"))
+        proc.send_signal(signal.SIGHUP)
+        n = len(_tpvs(client.objects))
+        client.until(lambda o: len(_tpvs(o)) >= n + 3)
+        client.close()
+        out = _stop(proc)
+    assert "reload refused" in out and "configuration reloaded" in out
+
+
+def _feed(master: int, stop: threading.Event, seed: int) -> None:
+    src = SimSource(SimSettings(seed=seed, speed=5.0))
+    src.open()
+    while not stop.is_set():
+        chunk = src.read(0.2)
+        if chunk is None:
+            continue
+        try:
+            os.write(master, chunk.data)
+        except OSError:
+            return
+
+
+def test_unplugged_serial_receiver_is_reopened_and_clients_are_told(tmp_path: Path) -> None:
+    """Close the pty master (unplug), re-point the link at a new pty (replug)."""
+    port = _free_port()
+    link = tmp_path / "gps0"
+    master, slave = pty.openpty()
+    link.symlink_to(os.ttyname(slave))
+    stop = threading.Event()
+    feeder = threading.Thread(target=_feed, args=(master, stop, 4), daemon=True)
+    feeder.start()
+    try:
+        with daemon(_config(tmp_path, port, f"serial:{link}?baud=9600")) as proc:
+            client = Client(port)
+            client.until(lambda o: len(_tpvs(o)) >= 3)
+            stop.set()
+            feeder.join(2)
+            os.close(master)
+            os.close(slave)
+            client.until(
+                lambda o: any(x.get("class") == "DEVICE" and x.get("activated") == 0 for x in o)
+            )
+            assert any(x.get("class") == "TPV" and x.get("mode") == 1 for x in client.objects)
+            seen = len(client.objects)
+            master, slave = pty.openpty()
+            link.unlink()
+            link.symlink_to(os.ttyname(slave))
+            stop = threading.Event()
+            feeder = threading.Thread(target=_feed, args=(master, stop, 5), daemon=True)
+            feeder.start()
+            client.until(lambda o: len(_tpvs(o[seen:])) >= 3, timeout_s=40.0)
+            later = client.objects[seen:]
+            assert any(
+                x.get("class") == "DEVICE" and isinstance(x.get("activated"), str) for x in later
+            )
+            client.close()
+            _stop(proc)
+    finally:
+        stop.set()
+        for fd in (master, slave):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+
+def test_watch_client_prints_smoothed_lines(tmp_path: Path) -> None:
+    port = _free_port()
+    with daemon(_config(tmp_path, port, "sim:?seed=6&speed=10")) as proc:
+        res = subprocess.run(
+            [sys.executable, "-m", "markovgps.daemon.cli", "watch", f"127.0.0.1:{port}",
+             "--count", "3"],
+            capture_output=True, text=True, timeout=60, check=False,
+        )  # fmt: skip
+        _stop(proc)
+    lines = res.stdout.splitlines()
+    assert res.returncode == 0 and len(lines) == 3
+    assert all("true error" in line and "sigma h" in line for line in lines)
+    stamp = lines[0].split()[0]
+    assert len(stamp) == 24 and stamp.endswith("Z") and stamp[10] == "T"  # ISO-8601, ms
