@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 TYPETREE := build/typecheck/markovgps
 
-.PHONY: demo test lint typecheck pytest bench clean venv
+.PHONY: demo simulate test lint typecheck pytest bench clean venv
 
 venv: $(STAMP)
 
@@ -25,8 +25,18 @@ $(TYPETREE):
 	ln -sfn ../../../drivers $(TYPETREE)/drivers
 	ln -sfn ../../../daemon $(TYPETREE)/daemon
 
+# The daemon on the simulated receiver of config/demo.toml, and the watch client beside it,
+# until Ctrl-C. Each line: time, smoothed lat/lon/height, the filter's 1-sigma, the distance
+# from the raw fix, and (the receiver being simulated) the true error of raw and smoothed.
 demo: $(STAMP)
-	$(BIN)/markovgps simulate --seeds 20
+	@echo "markovgps demo: daemon on a simulated receiver (5x real time), Ctrl-C to stop"
+	@$(BIN)/markovgps run --config config/demo.toml & pid=$$!; \
+	trap 'kill $$pid 2>/dev/null; wait $$pid 2>/dev/null' EXIT INT TERM; \
+	$(BIN)/markovgps watch 127.0.0.1:2948
+
+# The filter comparison on simulated sessions (the paper's Table 3, with exact expectations).
+simulate: $(STAMP)
+	$(BIN)/markovgps simulate --seeds 50
 
 lint: $(STAMP)
 	$(BIN)/ruff check core drivers daemon tests bench
