@@ -34,6 +34,9 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg.blas import ddot as _ddot
+from scipy.linalg.blas import dgemm as _dgemm
+from scipy.linalg.blas import dgemv as _dgemv
 from scipy.linalg.lapack import dposv as _dposv
 
 from .chi2 import chi2_quantile
@@ -181,14 +184,14 @@ class KalmanBank:
         self.steady_rtol = steady_rtol
         self._cache_size = cache_size
         self._transitions: dict[float, tuple[FloatArray, FloatArray]] = {}
-        self._H = design.H
-        self._HT = np.ascontiguousarray(design.H.T)
-        self._eye = np.eye(design.n_states)
+        self._H = np.asfortranarray(design.H)
+        self._eye = np.eye(design.n_states, order="F")
         self._m = design.n_meas
         self._N = design.n_states
         self._thresholds = [self._threshold(d) for d in range(self._m + 1)]
         self._since_symmetrised = 0
         self.x, self.P = design.prior()
+        self.P = np.asfortranarray(self.P)
         self.started = False
         self.epochs = 0
         self.rejected = 0
@@ -238,14 +241,22 @@ class KalmanBank:
             self._steady = None
 
     def transition(self, dt_s: float) -> tuple[FloatArray, FloatArray]:
-        """Dense (Phi, Q) for ``dt_s``, from a small cache keyed on dt rounded to 1 us."""
-        key = round(dt_s, 6)
-        hit = self._transitions.get(key)
+        """Dense (Phi, Q) for ``dt_s`` (Fortran order), from a small cache.
+
+        dt is rounded to 1 us for the discretisation, so receiver time tags that
+        differ in the last bits share an entry; the cache is also keyed on the
+        exact value, so a repeated dt costs one dictionary look-up.
+        """
+        hit = self._transitions.get(dt_s)
         if hit is None:
-            if len(self._transitions) >= self._cache_size:
+            key = round(dt_s, 6)
+            hit = self._transitions.get(key)
+            if hit is None:
+                phi, q = self.design.transition(key)
+                hit = (np.asfortranarray(phi), np.asfortranarray(q))
+            if len(self._transitions) >= 2 * self._cache_size:
                 self._transitions.pop(next(iter(self._transitions)))
-            hit = self.design.transition(key)
-            self._transitions[key] = hit
+            self._transitions[key] = self._transitions[dt_s] = hit
         return hit
 
     def _threshold(self, dof: int) -> float:
@@ -265,9 +276,9 @@ class KalmanBank:
             v = st.v
             N = self.design.n_states
             v[N:] = z
-            out = np.dot(st.big, v)
+            out = _dgemv(1.0, st.big, v)
             g = out[N:]
-            nis = float(np.dot(g, g))
+            nis = float(_ddot(g, g))
             if nis <= st.threshold:
                 self.epochs += 1
                 v[:N] = out[:N]
@@ -277,7 +288,9 @@ class KalmanBank:
         return self._step_general(dt_s, z, r)
 
     def _step_general(self, dt_s: float, z: FloatArray, r: FloatArray) -> StepReport:
-        all_rows = not math.isnan(float(np.dot(z, z)))  # NaN marks an absent row
+        # BLAS is called directly (scipy.linalg.blas): at 12 states a call's overhead is the
+        # cost, and dgemm/dgemv fuse the additions (beta * C) that numpy would do apart.
+        # All matrices are kept in Fortran order, so that nothing is copied on the way.
         reinit = False
         if not self.started:
             self.started = True
@@ -289,67 +302,70 @@ class KalmanBank:
             reinit = True
             dt_s = 0.0
         self.epochs += 1
-        dot = np.dot
-        m, N = self._m, self._N
-        # PX = [P_pred; x_pred^T] ((N+1) x N), so that one product with H^T gives
-        # M = P_pred H^T and (H x_pred)^T together.
-        PX = np.empty((N + 1, N))
         if dt_s > 0.0:
-            phi, q = self.transition(dt_s)
-            G = dot(phi, self.P)
-            dot(G, phi.T, out=PX[:N])
-            PX[:N] += q
-            PX[N] = dot(phi, self.x)
+            hit = self._transitions.get(dt_s)
+            phi, q = self.transition(dt_s) if hit is None else hit
+            x_pred = _dgemv(1.0, phi, self.x)
+            P_pred = _dgemm(1.0, _dgemm(1.0, phi, self.P), phi, beta=1.0, c=q, trans_b=1)
         else:
-            phi = self._eye
-            PX[:N] = self.P
-            PX[N] = self.x
-        if all_rows:
-            H, HT, zz, rm = self._H, self._HT, z, r
-        else:
+            phi, x_pred, P_pred = self._eye, self.x, self.P
+        H, rm, dof = self._H, r, self._m
+        up = self._update(x_pred, P_pred, H, z, r)
+        if up is None:  # NaN: some rows are absent (or the data are broken)
             active = ~np.isnan(z)
-            H = self._H * active[:, None]
-            HT = np.ascontiguousarray(H.T)
-            zz = np.where(active, z, 0.0)
+            dof = int(np.count_nonzero(active))
+            H = np.asfortranarray(self._H * active[:, None])
             rm = np.where(active, r, _ABSENT_VAR)
-        F = dot(PX, HT)  # [M; (H x_pred)^T]
-        S = dot(H, F[:N])
-        S.flat[:: m + 1] += rm
-        y = np.subtract(zz, F[N], out=F[N])  # F^T is now [M^T | y]
-        chol, sol = _cho_solve(S, F.T)
-        nis = float(dot(y, sol[:, N]))
-        dof = m if all_rows else int(np.count_nonzero(active))
-        P_pred = PX[:N]
-        x_pred = PX[N]
-        if not nis <= self._thresholds[dof]:  # also rejects NaN
-            self.x, self.P = x_pred.copy(), P_pred.copy()
+            up = self._update(x_pred, P_pred, H, np.where(active, z, 0.0), rm)
+        if up is None or not up[3] <= self._thresholds[dof]:
+            nis = math.nan if up is None else up[3]
+            y = np.zeros(self._m) if up is None else up[2]
+            self.x, self.P = x_pred, P_pred
             self.rejected += 1
             self._last_key = None
-            return StepReport(nis, dof, False, reinit, y.copy())
-        K = sol[:, :N].T
-        x = x_pred + dot(K, y)
+            return StepReport(nis, dof, False, reinit, y)
+        KT, chol, y, nis = up
+        x = _dgemv(1.0, KT, y, beta=1.0, y=x_pred, trans=1)
         # Joseph form: P = (I - K H) P_pred (I - K H)^T + K R K^T
-        ikh = self._eye - dot(K, H)
-        P = dot(dot(ikh, P_pred), ikh.T)
-        P += dot(K * rm, K.T)
+        ikh = _dgemm(-1.0, KT, H, beta=1.0, c=self._eye, trans_a=1)
+        krk = _dgemm(1.0, KT * rm[:, None], KT, trans_a=1)
+        P = _dgemm(1.0, _dgemm(1.0, ikh, P_pred), ikh, beta=1.0, c=krk, trans_b=1, overwrite_c=1)
         self._since_symmetrised += 1
         if self._since_symmetrised >= _SYMMETRISE_EVERY:
-            P += P.T
-            P *= 0.5
+            P = np.asfortranarray(0.5 * (P + P.T))
             self._since_symmetrised = 0
-        y = y.copy()
-        key = (round(dt_s, 6), r.tobytes()) if (all_rows and dt_s > 0.0) else None
-        if key is not None and key == self._last_key:
-            change = float(np.abs(P - self.P).max())
-            if change <= self.steady_rtol * float(np.abs(P).max()):
-                P += P.T
-                P *= 0.5
-                self._enter_steady(dt_s, r, phi, K, H, chol, P, x)
-                return StepReport(nis, dof, True, reinit, y)
+        key: tuple[float, bytes] | None = None
+        if dt_s > 0.0 and dof == self._m:
+            key = (dt_s, r.tobytes())
+            if key == self._last_key:
+                change = float(np.abs(P - self.P).max())
+                if change <= self.steady_rtol * float(np.abs(P).max()):
+                    P = np.asfortranarray(0.5 * (P + P.T))
+                    self._enter_steady(dt_s, r, phi, KT.T, H, chol, P, x)
+                    return StepReport(nis, dof, True, reinit, y)
         self.x = x
         self.P = P
         self._last_key = key
         return StepReport(nis, dof, True, reinit, y)
+
+    def _update(
+        self, x_pred: FloatArray, P_pred: FloatArray, H: FloatArray, z: FloatArray, r: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, float] | None:
+        """(K^T, Cholesky factor of S, innovation y, NIS), or None when the NIS is NaN."""
+        N, m = self._N, self._m
+        # rhs = [H P_pred | y] (m x (N+1), Fortran order): one solve gives K^T and S^-1 y
+        rhs = np.empty((m, N + 1), order="F")
+        HP = _dgemm(1.0, H, P_pred, c=rhs[:, :N], overwrite_c=1)  # written into rhs
+        S = _dgemm(1.0, HP, H, beta=1.0, c=np.diag(r), trans_b=1, overwrite_c=1)
+        y = _dgemv(-1.0, H, x_pred, beta=1.0, y=z)
+        rhs[:, N] = y
+        chol, sol, info = _dposv(S, rhs, lower=1, overwrite_a=1, overwrite_b=1)
+        if info != 0:  # S not positive definite: NaN in the data, or a broken P
+            return None
+        nis = float(_ddot(y, sol[:, N]))
+        if math.isnan(nis):
+            return None
+        return sol[:, :N], chol, y, nis
 
     def _enter_steady(
         self,
@@ -366,7 +382,7 @@ class KalmanBank:
         C = np.dot(H, phi)
         chol = np.tril(chol)
         l_inv = np.linalg.inv(chol)
-        big = np.zeros((N + m, N + m))
+        big = np.zeros((N + m, N + m), order="F")
         big[:N, :N] = np.dot(self._eye - np.dot(K, H), phi)
         big[:N, N:] = K
         big[N:, :N] = -np.dot(l_inv, C)
