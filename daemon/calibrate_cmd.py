@@ -76,6 +76,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--ci-level", type=float, default=0.95, help="confidence level (default: 0.95)"
     )
     parser.add_argument("--plots", type=Path, metavar="DIR", help="write the figures as PNGs")
+    parser.add_argument(
+        "--write-config",
+        type=Path,
+        metavar="FILE",
+        help="write a complete daemon configuration with the fitted error model (east/north/up)",
+    )
+    parser.add_argument(
+        "--motion",
+        choices=["static", "quasi-static", "vehicle"],
+        default="quasi-static",
+        help="the motion model written with --write-config (default: quasi-static, the paper's)",
+    )
+    parser.add_argument(
+        "--duration-s",
+        type=float,
+        default=None,
+        help="for a device URI: stop reading after this long (default: until the source ends "
+        "or Ctrl-C)",
+    )
 
 
 def _read_csv(path: Path) -> list[Fix]:
@@ -100,6 +119,52 @@ def _read_csv(path: Path) -> list[Fix]:
     return fixes
 
 
+def _fix_of(report: object) -> Fix | None:
+    """(time_s, lat, lon, height) of an epoch with a position, a time and a height."""
+    if not getattr(report, "has_position", False):
+        return None
+    time_s = getattr(report, "time_s", None)
+    alt = getattr(report, "alt_hae_m", None)
+    msl, sep = getattr(report, "alt_msl_m", None), getattr(report, "geoid_sep_m", None)
+    if alt is None and msl is not None:
+        alt = msl + sep if sep is not None else msl
+    if time_s is None or alt is None:
+        return None
+    return (float(time_s), float(report.lat_deg), float(report.lon_deg), float(alt))  # type: ignore[attr-defined]
+
+
+def _read_device(uri: str, duration_s: float | None) -> list[Fix]:
+    """Fixes from a live or replayed source, until it ends, ``duration_s`` or Ctrl-C."""
+    import time
+
+    from markovgps.core.errors import EndOfSourceError
+    from markovgps.drivers.decoder import StreamDecoder
+    from markovgps.drivers.sources import open_source
+    from markovgps.drivers.sources.base import Chunk
+
+    source = open_source(uri)
+    decoder = StreamDecoder(source.path)
+    reports: list[object] = []
+    deadline = None if duration_s is None else time.monotonic() + duration_s
+    source.open()
+    try:
+        while deadline is None or time.monotonic() < deadline:
+            try:
+                item = source.read(0.5)
+            except EndOfSourceError:
+                break
+            if isinstance(item, Chunk):
+                reports.extend(decoder.feed(item.data, item.rx_time_s))
+            elif item is not None:
+                reports.append(item)
+    except KeyboardInterrupt:
+        log.info("%s: stopped by Ctrl-C; calibrating what was read", uri)
+    finally:
+        source.close()
+    reports.extend(decoder.flush())
+    return [f for f in map(_fix_of, reports) if f is not None]
+
+
 def _decode_log(path: Path, decoder_module: Any) -> list[Fix]:
     """Fixes of a receiver log or one of our recordings, through the stream decoder."""
     decoder = decoder_module.StreamDecoder(str(path))
@@ -119,31 +184,28 @@ def _decode_log(path: Path, decoder_module: Any) -> list[Fix]:
     fixes: list[Fix] = []
     undated = 0
     for report in reports:
-        if not getattr(report, "has_position", False):
+        fix = _fix_of(report)
+        if fix is None:
+            undated += getattr(report, "has_position", False)
             continue
-        time_s = getattr(report, "time_s", None)
-        alt = getattr(report, "alt_hae_m", None)
-        msl, sep = getattr(report, "alt_msl_m", None), getattr(report, "geoid_sep_m", None)
-        if alt is None and msl is not None:
-            alt = msl + sep if sep is not None else msl
-        if time_s is None or alt is None:
-            undated += 1
-            continue
-        fixes.append((float(time_s), float(report.lat_deg), float(report.lon_deg), float(alt)))  # type: ignore[attr-defined]
+        fixes.append(fix)
     if undated:
         log.warning("%s: skipped %d fixes without a date/time or an altitude", path, undated)
     return fixes
 
 
-def load_fixes(session: str) -> Sequence[Fix]:
-    """The fixes (time_s, lat_deg, lon_deg, alt_m) of a session file.
+def load_fixes(session: str, duration_s: float | None = None) -> Sequence[Fix]:
+    """The fixes (time_s, lat_deg, lon_deg, alt_m) of a session file or device URI.
 
-    A ``.csv`` file (or any file when the stream decoder is unavailable) is read as CSV;
-    other files go through :class:`markovgps.drivers.decoder.StreamDecoder`.
+    A ``.csv`` file is read as CSV; other files go through
+    :class:`markovgps.drivers.decoder.StreamDecoder`; a device URI is read through its
+    source until it ends, ``duration_s`` passes, or Ctrl-C.
     """
     path = Path(session)
     if not path.is_file():
-        raise ProtocolError(f"{session}: not a file (device URIs are not supported here yet)")
+        if ":" in session:  # a device URI: serial:, usb:, tcp://, gpsd://, replay:, sim:
+            return _read_device(session, duration_s)
+        raise ProtocolError(f"{session}: no such file (and not a device URI)")
     try:
         decoder_module = importlib.import_module("markovgps.drivers.decoder")
     except ImportError:
@@ -281,7 +343,7 @@ def run(args: argparse.Namespace) -> int:
     progress = _Progress(sys.stderr)
     try:
         progress.show(f"reading {args.session}")
-        fixes = load_fixes(args.session)
+        fixes = load_fixes(args.session, args.duration_s)
         if not fixes:
             raise ProtocolError(f"{args.session}: no fixes with a time and a position")
         times, lats, lons, alts = zip(*fixes, strict=True)
@@ -309,8 +371,51 @@ def run(args: argparse.Namespace) -> int:
         print(f"markovgps calibrate: {exc}", file=sys.stderr)
         return 1
     progress.done()
+    if args.write_config is not None:
+        try:
+            write_config(result, args.write_config, args.motion)
+        except (MarkovGpsError, OSError) as exc:
+            print(f"markovgps calibrate: {exc}", file=sys.stderr)
+            return 1
+        log.info("wrote the configuration %s", args.write_config)
     if args.json:
         print(json.dumps(to_json(result), indent=2))
     else:
         print(format_table(result))
     return 0
+
+
+#: Smallest white-noise sigma written to a configuration, m: a fit can find next to none,
+#: and R must stay positive.
+MIN_WHITE_SIGMA_M = 0.05
+
+
+def write_config(result: SessionCalibration, path: Path, motion: str) -> None:
+    """A complete daemon configuration: the defaults, the fitted error model per axis (and
+    the fitted white noise as ``measurement.sigma_p_m``), and the motion model ``motion``.
+
+    Needs the east/north/up frame: the daemon filters in east/north/up.
+    """
+    from dataclasses import replace
+
+    from markovgps.core.models import ErrorModel
+
+    from .config import DEFAULTS, MOTION_PRESETS, MotionModel, dump_config, with_error_models
+
+    if result.errors.frame != "enu":
+        raise ProtocolError("--write-config needs the east/north/up frame (drop --frame ecef)")
+    params = [axis.gm.params for axis in result.axes]
+    cfg = with_error_models(DEFAULTS, [ErrorModel(p.beta_per_s, p.sigma_u_m) for p in params])
+    white = [max(MIN_WHITE_SIGMA_M, p.white_sigma_m) for p in params]
+    sigma_p = (white[0], white[1], white[2])
+    cfg = replace(
+        cfg,
+        motion=MOTION_PRESETS[MotionModel(motion)],
+        measurement=replace(cfg.measurement, sigma_p_m=sigma_p),
+    )
+    header = (
+        f"# markovgps configuration written by `markovgps calibrate` from {result.epochs}"
+        f" epochs ({result.duration_s / 3600.0:.1f} h).\n"
+        "# Every key is present; see config/markovgps.toml for what each one means.\n\n"
+    )
+    path.write_text(header + dump_config(cfg), encoding="utf-8")
