@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import math
 import struct
+from dataclasses import dataclass
 
 from markovgps.core.errors import ProtocolError
 
@@ -86,10 +87,8 @@ def decode_record17(payload: bytes, rif: int) -> tuple[float, float, tuple[SvMea
         blocks: list[SvMeasurement] = []
         enhanced = bool(rif & RIF_ENHANCED)
         for _ in range(count):
-            if rif & RIF_CONCISE:
-                sv, offset = _concise_block(payload, offset, enhanced)
-            else:
-                sv, offset = _expanded_block(payload, offset, enhanced)
+            layout = _CONCISE if rif & RIF_CONCISE else _EXPANDED
+            sv, offset = _sv_block(payload, offset, enhanced, layout)
             blocks.append(sv)
     except struct.error as exc:
         raise ProtocolError(f"record 17 truncated: {exc}") from exc
@@ -98,68 +97,53 @@ def decode_record17(payload: bytes, rif: int) -> tuple[float, float, tuple[SvMea
     return receive_ms, clock_ms, tuple(blocks)
 
 
-def _concise_block(payload: bytes, offset: int, enhanced: bool) -> tuple[SvMeasurement, int]:
-    prn, flags1, flags2, elev, azim = _C_SV.unpack_from(payload, offset)
-    offset += _C_SV.size
-    l1_snr = l1_range = l1_phase = l1_doppler = None
-    l2_snr = l2_phase = l2_range = None
-    if flags1 & 0x40:
-        snr4, l1_range, phase, doppler = _C_L1.unpack_from(payload, offset)
-        offset += _C_L1.size
-        l1_snr = snr4 / 4.0
-        l1_phase = phase if flags1 & 0x10 else None
-        l1_doppler = doppler
-    if flags1 & 0x01:
-        snr4, l2_phase, delta = _C_L2.unpack_from(payload, offset)
-        offset += _C_L2.size
-        l2_snr = snr4 / 4.0
-        if flags1 & 0x20 and l1_range is not None:
-            l2_range = l1_range + delta
-    iode = slip1 = slip2 = None
-    if enhanced:
-        iode, slip1, slip2 = _C_ENH.unpack_from(payload, offset)
-        offset += _C_ENH.size
-    sv = SvMeasurement(
-        prn=prn,
-        flags1=flags1,
-        flags2=flags2,
-        elevation_deg=elev,
-        azimuth_deg=azim,
-        l1_snr_db=l1_snr,
-        l1_pseudorange_m=l1_range,
-        l1_phase_cycles=l1_phase,
-        l1_doppler_hz=l1_doppler,
-        l2_snr_db=l2_snr,
-        l2_phase_cycles=l2_phase,
-        l2_pseudorange_m=l2_range,
-        l2_squared=bool(flags1 & 0x01) and not flags1 & 0x20,
-        iode=iode,
-        l1_slip_count=slip1,
-        l2_slip_count=slip2,
-    )
-    return sv, offset
+@dataclass(frozen=True, slots=True)
+class _BlockLayout:
+    """Record 17's per-SV block in one of its two encodings (concise or expanded)."""
+
+    sv: struct.Struct
+    l1: struct.Struct
+    l2: struct.Struct
+    enh: struct.Struct
+    snr_scale: float  # concise SNR is a byte in dB * 4; expanded, a double in dB
+    expanded: bool
 
 
-def _expanded_block(payload: bytes, offset: int, enhanced: bool) -> tuple[SvMeasurement, int]:
-    prn, flags1, flags2, flag_status, elev, azim = _X_SV.unpack_from(payload, offset)
-    offset += _X_SV.size
-    if not flag_status & 0x01:
-        raise ProtocolError(f"record 17 expanded block PRN {prn}: FLAG STATUS bit 0 clear")
+_CONCISE = _BlockLayout(_C_SV, _C_L1, _C_L2, _C_ENH, 0.25, expanded=False)
+_EXPANDED = _BlockLayout(_X_SV, _X_L1, _X_L2, _X_ENH, 1.0, expanded=True)
+
+
+def _sv_block(
+    payload: bytes, offset: int, enhanced: bool, layout: _BlockLayout
+) -> tuple[SvMeasurement, int]:
+    fields = layout.sv.unpack_from(payload, offset)
+    offset += layout.sv.size
+    if layout.expanded:
+        prn, flags1, flags2, flag_status, elev, azim = fields
+        if not flag_status & 0x01:
+            raise ProtocolError(f"record 17 expanded block PRN {prn}: FLAG STATUS bit 0 clear")
+    else:
+        prn, flags1, flags2, elev, azim = fields
     l1_snr = l1_range = l1_phase = l1_doppler = None
     l2_snr = l2_phase = l2_range = l2_doppler = None
     if flags1 & 0x40:
-        l1_snr, l1_range, phase, l1_doppler = _X_L1.unpack_from(payload, offset)
-        offset += _X_L1.size
+        snr, l1_range, phase, l1_doppler = layout.l1.unpack_from(payload, offset)
+        offset += layout.l1.size
+        l1_snr = snr * layout.snr_scale
         l1_phase = phase if flags1 & 0x10 else None
     if flags1 & 0x01:
-        l2_snr, l2_phase, delta = _X_L2.unpack_from(payload, offset)
-        offset += _X_L2.size
+        snr, l2_phase, delta = layout.l2.unpack_from(payload, offset)
+        offset += layout.l2.size
+        l2_snr = snr * layout.snr_scale
         if flags1 & 0x20 and l1_range is not None:
             l2_range = l1_range + delta
     iode = slip1 = slip2 = None
     if enhanced:
-        iode, slip1, slip2, l2_doppler = _X_ENH.unpack_from(payload, offset)
-        offset += _X_ENH.size
+        extra = layout.enh.unpack_from(payload, offset)
+        offset += layout.enh.size
+        iode, slip1, slip2 = extra[:3]
+        if layout.expanded:
+            l2_doppler = extra[3]
     sv = SvMeasurement(
         prn=prn,
         flags1=flags1,
