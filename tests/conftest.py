@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import socket
 from pathlib import Path
 
 import pytest
@@ -40,6 +41,36 @@ def require_program(name: str) -> str:
     require(path is not None, f"{name} is not installed (Debian package needed)")
     assert path is not None
     return path
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+class StepClock:
+    """A pacing clock (drivers.sources.base.Clock) that moves only when waited on and
+    records every wait: pacing and back-off tests need no real sleeping."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+        self.waits: list[float] = []
+
+    def now_s(self) -> float:
+        return self.now
+
+    def wait_s(self, duration_s: float) -> bool:
+        self.waits.append(duration_s)
+        self.now += duration_s
+        return False
+
+    def interrupt(self) -> None:
+        pass
+
+    def reset(self) -> None:
+        pass
 
 
 @pytest.fixture(scope="session")

@@ -20,15 +20,9 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from conftest import require_program
+from conftest import free_port, require_program
 from markovgps.drivers.sources.sim import SimSource
 from markovgps.drivers.sources.uri import SimSettings
-
-
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
 
 
 def _config(tmp: Path, port: int, device: str, extra: str = "") -> Path:
@@ -121,7 +115,7 @@ def _tpvs(objs: list[dict[str, object]], mode: int = 3) -> list[dict[str, object
 
 def test_sim_daemon_serves_gpspipe_and_stops_on_sigterm(tmp_path: Path) -> None:
     gpspipe = require_program("gpspipe")
-    port = _free_port()
+    port = free_port()
     with daemon(_config(tmp_path, port, "sim:?seed=2&speed=10")) as proc:
         client = Client(port)
         objs = client.until(lambda o: len(_tpvs(o)) >= 5)
@@ -162,7 +156,7 @@ def test_bad_configuration_exits_78_naming_file_and_key(tmp_path: Path) -> None:
 
 
 def test_sighup_keeps_running_on_a_bad_file_and_applies_a_good_one(tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_port()
     config = _config(tmp_path, port, "sim:?seed=3&speed=10")
     with daemon(config) as proc:
         client = Client(port)
@@ -170,10 +164,12 @@ def test_sighup_keeps_running_on_a_bad_file_and_applies_a_good_one(tmp_path: Pat
         good = config.read_text()
         config.write_text(good + "\n[filter]\ngate_probability = -1\n")
         proc.send_signal(signal.SIGHUP)
+        time.sleep(1.5)  # the reload reads the file now, before it changes again
         n = len(_tpvs(client.objects))
         client.until(lambda o: len(_tpvs(o)) >= n + 3)  # still serving
         config.write_text(good.replace("silence_timeout_s = 2.0", "silence_timeout_s = 3.0"))
         proc.send_signal(signal.SIGHUP)
+        time.sleep(1.5)
         n = len(_tpvs(client.objects))
         client.until(lambda o: len(_tpvs(o)) >= n + 3)
         client.close()
@@ -196,7 +192,7 @@ def _feed(master: int, stop: threading.Event, seed: int) -> None:
 
 def test_unplugged_serial_receiver_is_reopened_and_clients_are_told(tmp_path: Path) -> None:
     """Close the pty master (unplug), re-point the link at a new pty (replug)."""
-    port = _free_port()
+    port = free_port()
     link = tmp_path / "gps0"
     master, slave = pty.openpty()
     link.symlink_to(os.ttyname(slave))
@@ -212,9 +208,11 @@ def test_unplugged_serial_receiver_is_reopened_and_clients_are_told(tmp_path: Pa
             os.close(master)
             os.close(slave)
             client.until(
-                lambda o: any(x.get("class") == "DEVICE" and x.get("activated") == 0 for x in o)
+                lambda o: (
+                    any(x.get("class") == "DEVICE" and x.get("activated") == 0 for x in o)
+                    and any(x.get("class") == "TPV" and x.get("mode") == 1 for x in o)
+                )
             )
-            assert any(x.get("class") == "TPV" and x.get("mode") == 1 for x in client.objects)
             seen = len(client.objects)
             master, slave = pty.openpty()
             link.unlink()
@@ -237,7 +235,7 @@ def test_unplugged_serial_receiver_is_reopened_and_clients_are_told(tmp_path: Pa
 
 
 def test_watch_client_prints_smoothed_lines(tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_port()
     with daemon(_config(tmp_path, port, "sim:?seed=6&speed=10")) as proc:
         res = subprocess.run(
             [sys.executable, "-m", "markovgps.daemon.cli", "watch", f"127.0.0.1:{port}",

@@ -20,7 +20,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from conftest import require
+from conftest import free_port, require
 from markovgps.daemon.gpsd_json import FixUncertainty
 from markovgps.daemon.nmea_out import fix_sentences
 from markovgps.daemon.server import GpsdServer
@@ -67,12 +67,6 @@ class NmeaFeeder:
         await server.close()
 
 
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
-
-
 @pytest.fixture
 def gpsd_on_our_nmea(tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
     search = os.pathsep.join([os.environ.get("PATH", ""), "/usr/sbin", "/sbin"])
@@ -81,7 +75,7 @@ def gpsd_on_our_nmea(tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
     assert gpsd is not None
     control = Path(tmp_path_factory.mktemp("g")) / "gpsd.sock"
     with NmeaFeeder() as feeder:
-        port = _free_port()
+        port = free_port()
         proc = subprocess.Popen(
             [gpsd, "-N", "-n", "-S", str(port), "-F", str(control),
              f"tcp://127.0.0.1:{feeder.port}"],

@@ -19,7 +19,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from conftest import require
+from conftest import free_port, require
 from markovgps.daemon.server import GpsdServer
 
 SEQUENCES = [
@@ -41,19 +41,13 @@ SEQUENCES = [
 _POLL_TIME = re.compile(rb'("class":"POLL","time":")[^"]*"')
 
 
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
-
-
 @pytest.fixture(scope="module")
 def gpsd_port(tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
     search = os.pathsep.join([os.environ.get("PATH", ""), "/usr/sbin", "/sbin"])
     gpsd = shutil.which("gpsd", path=search)
     require(gpsd is not None, "gpsd is not installed (Debian package gpsd)")
     assert gpsd is not None
-    port = _free_port()
+    port = free_port()
     control = Path(tmp_path_factory.mktemp("g")) / "gpsd.sock"
     proc = subprocess.Popen([gpsd, "-N", "-n", "-S", str(port), "-F", str(control)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import require_program
+from conftest import free_port, require_program
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
 from markovgps.drivers.sources import Backoff, open_source
 from markovgps.drivers.sources.gpsd_upstream import GpsdSource, parse_gpsd_time, tpv_to_epoch
@@ -82,18 +82,13 @@ def test_gst_and_sky_of_the_same_time_are_merged() -> None:
     assert parse_gpsd_time("garbage") is None and parse_gpsd_time(None) is None
 
 
-def _free_port() -> int:
-    with socket.create_server(("127.0.0.1", 0)) as probe:
-        return int(probe.getsockname()[1])
-
-
 @contextlib.contextmanager
 def real_gpsd(tmp_path: Path) -> Iterator[tuple[int, int]]:
     """A private gpsd reading a pty (read-only, -b); yields (port, pty master fd)."""
     gpsd = require_program(shutil.which("gpsd") or "/usr/sbin/gpsd")
     master, slave = os.openpty()
     tty.setraw(slave)
-    port = _free_port()
+    port = free_port()
     env = dict(os.environ, GPSD_SHM_KEY=hex(0x47700000 + port))
     proc = subprocess.Popen(
         [gpsd, "-N", "-n", "-b", "-S", str(port), "-F", str(tmp_path / "gpsd.sock"),

@@ -12,33 +12,12 @@ import math
 from pathlib import Path
 
 import pytest
+from conftest import StepClock
 from markovgps.core.errors import EndOfSourceError
 from markovgps.drivers.recording import RecordingWriter
 from markovgps.drivers.sources import Chunk, open_source
 from markovgps.drivers.sources.replay import LOOP_GAP_S, ReplaySource
 from markovgps.drivers.sources.uri import ReplaySettings
-
-
-class StepClock:
-    """Moves only when waited on; records every wait."""
-
-    def __init__(self) -> None:
-        self.now = 0.0
-        self.waits: list[float] = []
-
-    def now_s(self) -> float:
-        return self.now
-
-    def wait_s(self, duration_s: float) -> bool:
-        self.waits.append(duration_s)
-        self.now += duration_s
-        return False
-
-    def interrupt(self) -> None:
-        pass
-
-    def reset(self) -> None:
-        pass
 
 
 def play(source: ReplaySource, limit: int = 100_000) -> list[Chunk]:

@@ -17,6 +17,7 @@ import tty
 from pathlib import Path
 
 import pytest
+from conftest import StepClock
 from markovgps.core.errors import DeviceLostError
 from markovgps.drivers.sources import Backoff, Chunk, ReconnectingSource
 from markovgps.drivers.sources.serialport import SerialSource
@@ -140,28 +141,6 @@ def test_unplug_and_replug_at_the_same_path(tmp_path: Path) -> None:
     source.close()
     assert states[-1][0] is False
     second.unplug()
-
-
-class StepClock:
-    """A clock that only moves when waited on, recording each wait (no real sleeping)."""
-
-    def __init__(self) -> None:
-        self.now = 0.0
-        self.waits: list[float] = []
-
-    def now_s(self) -> float:
-        return self.now
-
-    def wait_s(self, duration_s: float) -> bool:
-        self.waits.append(duration_s)
-        self.now += duration_s
-        return False
-
-    def interrupt(self) -> None:
-        pass
-
-    def reset(self) -> None:
-        pass
 
 
 class CountingSerial(SerialSource):

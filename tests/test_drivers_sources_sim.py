@@ -5,34 +5,12 @@ from __future__ import annotations
 import itertools
 import math
 
+from conftest import StepClock
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch, FixMode
 from markovgps.drivers.sources import open_source
-from markovgps.drivers.sources.base import Clock
 from markovgps.drivers.sources.sim import SIM_SITE, SimSource
 from markovgps.drivers.sources.uri import SimSettings, parse
-
-
-class FakeClock(Clock):
-    """Pacing without sleeping: waits advance the clock."""
-
-    def __init__(self) -> None:
-        self.t = 0.0
-        self.waited = 0.0
-
-    def now_s(self) -> float:
-        return self.t
-
-    def wait_s(self, duration_s: float) -> bool:
-        self.t += duration_s
-        self.waited += duration_s
-        return False
-
-    def interrupt(self) -> None:
-        pass
-
-    def reset(self) -> None:
-        pass
 
 
 def _epochs(uri: str, n: int) -> tuple[list[Epoch], SimSource]:
@@ -75,12 +53,12 @@ def test_sim_is_seeded() -> None:
 def test_sim_paces_real_time_times_speed() -> None:
     device = parse("sim:?seed=1&speed=4")
     assert isinstance(device.settings, SimSettings)
-    clock = FakeClock()
+    clock = StepClock()
     src = SimSource(device.settings, clock=clock)
     src.open()
     for _ in range(9):
         assert src.read(10.0) is not None
-    assert math.isclose(clock.waited, 8 / 4.0)  # 8 intervals of 1 s at 4x
+    assert math.isclose(sum(clock.waits), 8 / 4.0)  # 8 intervals of 1 s at 4x
     assert src.read(0.1) is None  # not due yet: waits at most the timeout
 
 

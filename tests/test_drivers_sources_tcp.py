@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import StepClock
 from markovgps.drivers.sources import Backoff, open_source
 from markovgps.drivers.sources.reconnect import ReconnectingSource
 from markovgps.drivers.sources.tcp import TcpSource
@@ -82,26 +83,6 @@ def test_connection_refused_is_retried_quietly() -> None:
     with source:
         assert all(source.read(0.05) is None for _ in range(5))
         assert isinstance(source, ReconnectingSource) and not source.connected
-
-
-class StepClock:
-    """Moves only when waited on (no real sleeping in the back-off)."""
-
-    def __init__(self) -> None:
-        self.now = 0.0
-
-    def now_s(self) -> float:
-        return self.now
-
-    def wait_s(self, duration_s: float) -> bool:
-        self.now += duration_s
-        return False
-
-    def interrupt(self) -> None:
-        pass
-
-    def reset(self) -> None:
-        pass
 
 
 def test_a_flapping_server_still_backs_off_exponentially() -> None:
