@@ -12,6 +12,7 @@ import json
 import sys
 from pathlib import Path
 
+from markovgps.core.adaptive_study import ADAPTIVE_SCENARIOS
 from markovgps.core.comparison import AXES, FILTERS, SCENARIOS, Comparison, compare
 
 from .plotting import PlotsUnavailableError, pyplot
@@ -29,8 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scenario",
         default="quasi-static",
-        choices=sorted(SCENARIOS),
-        help="the simulated setting (default: quasi-static, the paper's)",
+        choices=sorted(SCENARIOS) + sorted(ADAPTIVE_SCENARIOS),
+        help="the simulated setting (default: quasi-static, the paper's); adaptive-*: the "
+        "self-calibrating filter, 6 h runs",
     )
     parser.add_argument("--seeds", type=int, default=50, help="number of seeds (default: 50)")
     parser.add_argument("--seed", type=int, default=1, help="the first seed (default: 1)")
@@ -76,7 +78,7 @@ def format_table(result: Comparison) -> str:
         "",
         "RMS position error (m): achieved +/- its standard error over seeds, [exact expected];",
         "NEES: mean of error^2 / the filter's own variance (1 = the filter's covariance is honest)",
-        f"{'filter':<15}" + "".join(f"{a + ' rms':>22}{a + ' NEES':>9}" for a in AXES),
+        f"{'filter':<15}" + "".join(f"{a + ' rms':>25}{a + ' NEES':>9}" for a in AXES),
     ]
     for name in FILTERS:
         row = f"{name:<15}"
@@ -131,6 +133,8 @@ def run(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         print("markovgps simulate: --seeds must be at least 1", file=sys.stderr)
         return 2
+    if args.scenario in ADAPTIVE_SCENARIOS:
+        return run_adaptive(args)
     scenario = SCENARIOS[args.scenario]
     result = compare(scenario, list(range(args.seed, args.seed + args.seeds)))
     if args.json:
@@ -143,4 +147,20 @@ def run(args: argparse.Namespace) -> int:
         except PlotsUnavailableError as exc:
             print(f"markovgps simulate: {exc}", file=sys.stderr)
             return 1
+    return 0
+
+
+def run_adaptive(args: argparse.Namespace) -> int:
+    """``--scenario adaptive-*``: the self-calibrating filter's study (core/adaptive_study.py)."""
+    from markovgps.core.adaptive_study import run_study, study_json, study_table
+
+    if args.plot is not None:
+        print("markovgps simulate: --plot is not available for adaptive scenarios", file=sys.stderr)
+        return 2
+    base = SCENARIOS[ADAPTIVE_SCENARIOS[args.scenario]]
+    study = run_study(base, list(range(args.seed, args.seed + args.seeds)))
+    if args.json:
+        print(json.dumps(study_json(args.scenario, study)))
+    else:
+        print(study_table(args.scenario, study))
     return 0

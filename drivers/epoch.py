@@ -107,6 +107,4 @@ class Epoch:
     @property
     def has_position(self) -> bool:
         """True when the epoch carries a horizontal position and a 2D/3D fix."""
-        return (
-            self.mode >= FixMode.FIX_2D and self.lat_deg is not None and self.lon_deg is not None
-        )
+        return self.mode >= FixMode.FIX_2D and self.lat_deg is not None and self.lon_deg is not None
