@@ -32,7 +32,7 @@ from scipy.linalg import solve_discrete_are
 from scipy.signal import lfilter
 
 from .design import BankDesign
-from .kalman import covariance_step, predict, update
+from .kalman import covariance_step
 
 FloatArray = NDArray[np.float64]
 
@@ -117,7 +117,7 @@ def filter_session(
     x_out = np.empty((T, N))
     pvar = np.empty((T, design.n_axes))
     pos = design.position_index
-    H = design.H
+    H = np.asfortranarray(design.H)
     dot = np.dot
     x, P = design.prior()
     transitions: dict[float, tuple[FloatArray, FloatArray]] = {}
@@ -152,12 +152,14 @@ def filter_session(
                 run_length = 0
                 continue
         if full[k]:
-            K, _, P = covariance_step(phi, q, P, H, r_t[k])
-            xp = dot(phi, x)
-            x = xp + dot(K, z[k] - dot(H, xp))
-        else:
-            x_pred, P_pred = predict(phi, q, x, P)
-            x, P, K, _, _ = update(x_pred, P_pred, H, np.nan_to_num(z[k]), r_t[k], active[k])
+            Hk, rk, zk = H, r_t[k], z[k]
+        else:  # absent rows: zero rows of H, zero gain (exact)
+            Hk = np.asfortranarray(H * active[k][:, None])
+            rk = np.where(active[k], r_t[k], 1.0)
+            zk = np.where(active[k], z[k], 0.0)
+        K, _, P = covariance_step(phi, q, P, Hk, rk)
+        xp = dot(phi, x)
+        x = xp + dot(K, zk - dot(Hk, xp))
         x_out[k] = x
         pvar[k] = P[pos, pos]
         k += 1

@@ -92,26 +92,23 @@ def update(
 def covariance_step(
     phi: FloatArray, q: FloatArray, P: FloatArray, H: FloatArray, r: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """One step of the covariance recursion alone: (K, P_pred, P_filt), all rows measured.
+    """One step of the covariance recursion alone: (K, P_pred, P_filt).
 
-    The Riccati part of :func:`predict` + :func:`update`, lean (a dozen
-    products): for gain schedules and the batch path. ``phi`` may be None
-    for no prediction (epoch 0).
+    The Riccati part of :func:`predict` + :func:`update` (Joseph form), for gain
+    schedules and the batch path; ``H`` with zero rows for absent measurements
+    and their placeholder variances in ``r``. Direct BLAS calls, as in
+    :meth:`KalmanBank.step`: at this size a call's overhead is the cost.
     """
-    dot = np.dot
-    P_pred = dot(dot(phi, P), phi.T)
-    P_pred += q
-    M = dot(P_pred, H.T)
-    S = dot(H, M)
-    S.flat[:: S.shape[0] + 1] += r
-    _, KT = _cho_solve(S, M.T)
-    K = KT.T
-    ikh = np.eye(P.shape[0]) - dot(K, H)
-    P_filt = dot(dot(ikh, P_pred), ikh.T)
-    P_filt += dot(K * r, KT)
-    P_filt += P_filt.T
-    P_filt *= 0.5
-    return K, P_pred, P_filt
+    P_pred = _dgemm(1.0, _dgemm(1.0, phi, P), phi, beta=1.0, c=q, trans_b=1)
+    HP = _dgemm(1.0, H, P_pred)  # = (P_pred H^T)^T
+    S = _dgemm(1.0, HP, H, beta=1.0, c=np.diag(r), trans_b=1, overwrite_c=1)
+    _, KT, info = _dposv(S, HP, lower=1, overwrite_a=1)
+    if info != 0:
+        raise ModelError(f"innovation covariance is not positive definite (dposv info={info})")
+    ikh = _dgemm(-1.0, KT, H, beta=1.0, c=np.eye(P.shape[0]), trans_a=1, overwrite_c=1)
+    krk = _dgemm(1.0, KT * r[:, None], KT, trans_a=1)
+    P_filt = _dgemm(1.0, _dgemm(1.0, ikh, P_pred), ikh, beta=1.0, c=krk, trans_b=1, overwrite_c=1)
+    return KT.T, P_pred, np.asfortranarray(0.5 * (P_filt + P_filt.T))
 
 
 class StepReport(NamedTuple):
@@ -417,14 +414,6 @@ class KalmanBank:
         return self.x[self.design.error_index]
 
 
-def _cho_solve(S: FloatArray, rhs: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """(L, S^-1 rhs) with S = L L^T by LAPACK's dposv (only L's lower triangle is meaningful)."""
-    chol, sol, info = _dposv(S, rhs, lower=1)
-    if info != 0:
-        raise ModelError(f"innovation covariance is not positive definite (dposv info={info})")
-    return chol, sol
-
-
 # --------------------------------------------------------------------------
 # Data-independent gain schedules
 # --------------------------------------------------------------------------
@@ -475,33 +464,24 @@ def gain_schedule(
     P_pred = np.empty((T, N, N))
     P_filt = np.empty((T, N, N))
     transitions: dict[float, tuple[FloatArray, FloatArray]] = {}
-    eye = np.eye(N)
     H = design.H
+    no_noise = np.zeros((N, N))
     last_rows: tuple[bytes, bytes] | None = None
-    Hm = HmT = rm = H
+    Hm = rm = H
     for k in range(T):
         if k == 0:
-            phi = eye
-            Pp = P
+            phi, q = np.eye(N), no_noise
         else:
             key = round(float(dt_s[k]), 6)
             if key not in transitions:
                 transitions[key] = design.transition(key)
             phi, q = transitions[key]
-            Pp = phi @ P @ phi.T + q
         rows = (act[k].tobytes(), r_t[k].tobytes())
         if rows != last_rows:
-            Hm = H * act[k][:, None]
-            HmT = Hm.T.copy()
+            Hm = np.asfortranarray(H * act[k][:, None])
             rm = np.where(act[k], r_t[k], _ABSENT_VAR)
             last_rows = rows
-        PHt = Pp @ HmT
-        S = Hm @ PHt
-        S.flat[:: m + 1] += rm
-        K = np.linalg.solve(S, PHt.T).T
-        ikh = eye - K @ Hm
-        P = ikh @ Pp @ ikh.T + (K * rm) @ K.T
-        P = 0.5 * (P + P.T)
+        K, Pp, P = covariance_step(phi, q, P, Hm, rm)
         phis[k], Ks[k], P_pred[k], P_filt[k] = phi, K, Pp, P
     return GainSchedule(design, phis, Ks, P_pred, P_filt, act, x0)
 
