@@ -32,7 +32,7 @@ from scipy.linalg import solve_discrete_are
 from scipy.signal import lfilter
 
 from .design import BankDesign
-from .kalman import covariance_step
+from .kalman import _fortran_transition, covariance_step
 
 FloatArray = NDArray[np.float64]
 
@@ -132,7 +132,7 @@ def filter_session(
         else:
             dk = float(dt_keys[k])
             if dk not in transitions:
-                transitions[dk] = design.transition(dk)
+                transitions[dk] = _fortran_transition(design, dk)
             phi, q = transitions[dk]
         run_length = run_length + 1 if same[k] else 0
         if run_length >= 2 and run_length % 16 == 0:
@@ -161,6 +161,6 @@ def filter_session(
         xp = dot(phi, x)
         x = xp + dot(K, zk - dot(Hk, xp))
         x_out[k] = x
-        pvar[k] = P[pos, pos]
+        pvar[k] = P.diagonal()[pos]
         k += 1
     return SessionEstimate(x_out, pvar, steady_epochs)

@@ -28,6 +28,7 @@ Two ways to run it:
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -101,14 +102,31 @@ def covariance_step(
     """
     P_pred = _dgemm(1.0, _dgemm(1.0, phi, P), phi, beta=1.0, c=q, trans_b=1)
     HP = _dgemm(1.0, H, P_pred)  # = (P_pred H^T)^T
-    S = _dgemm(1.0, HP, H, beta=1.0, c=np.diag(r), trans_b=1, overwrite_c=1)
+    # np.diag(r).T and _eye_f(N) are Fortran-ordered, so BLAS takes them without a copy
+    S = _dgemm(1.0, HP, H, beta=1.0, c=np.diag(r).T, trans_b=1, overwrite_c=1)
     _, KT, info = _dposv(S, HP, lower=1, overwrite_a=1)
     if info != 0:
         raise ModelError(f"innovation covariance is not positive definite (dposv info={info})")
-    ikh = _dgemm(-1.0, KT, H, beta=1.0, c=np.eye(P.shape[0]), trans_a=1, overwrite_c=1)
+    ikh = _dgemm(-1.0, KT, H, beta=1.0, c=_eye_f(P.shape[0]), trans_a=1)
     krk = _dgemm(1.0, KT * r[:, None], KT, trans_a=1)
     P_filt = _dgemm(1.0, _dgemm(1.0, ikh, P_pred), ikh, beta=1.0, c=krk, trans_b=1, overwrite_c=1)
-    return KT.T, P_pred, np.asfortranarray(0.5 * (P_filt + P_filt.T))
+    P_filt += P_filt.T
+    P_filt *= 0.5
+    return KT.T, P_pred, P_filt
+
+
+def _fortran_transition(design: BankDesign, dt_s: float) -> tuple[FloatArray, FloatArray]:
+    """(Phi, Q) of ``design`` over ``dt_s`` in Fortran order (for the BLAS calls)."""
+    phi, q = design.transition(dt_s)
+    return np.asfortranarray(phi), np.asfortranarray(q)
+
+
+@functools.lru_cache(maxsize=8)
+def _eye_f(n: int) -> FloatArray:
+    """A read-only n x n identity in Fortran order."""
+    eye = np.eye(n, order="F")
+    eye.setflags(write=False)
+    return eye
 
 
 class StepReport(NamedTuple):
@@ -249,8 +267,7 @@ class KalmanBank:
             key = round(dt_s, 6)
             hit = self._transitions.get(key)
             if hit is None:
-                phi, q = self.design.transition(key)
-                hit = (np.asfortranarray(phi), np.asfortranarray(q))
+                hit = _fortran_transition(self.design, key)
             if len(self._transitions) >= 2 * self._cache_size:
                 self._transitions.pop(next(iter(self._transitions)))
             self._transitions[key] = self._transitions[dt_s] = hit
@@ -324,7 +341,7 @@ class KalmanBank:
         KT, chol, y, nis = up
         x = _dgemv(1.0, KT, y, beta=1.0, y=x_pred, trans=1)
         # Joseph form: P = (I - K H) P_pred (I - K H)^T + K R K^T
-        ikh = _dgemm(-1.0, KT, H, beta=1.0, c=self._eye, trans_a=1)
+        ikh = _dgemm(-1.0, KT, H, beta=1.0, c=self._eye, trans_a=1)  # c is copied, not written
         krk = _dgemm(1.0, KT * rm[:, None], KT, trans_a=1)
         P = _dgemm(1.0, _dgemm(1.0, ikh, P_pred), ikh, beta=1.0, c=krk, trans_b=1, overwrite_c=1)
         self._since_symmetrised += 1
@@ -474,7 +491,7 @@ def gain_schedule(
         else:
             key = round(float(dt_s[k]), 6)
             if key not in transitions:
-                transitions[key] = design.transition(key)
+                transitions[key] = _fortran_transition(design, key)
             phi, q = transitions[key]
         rows = (act[k].tobytes(), r_t[k].tobytes())
         if rows != last_rows:
