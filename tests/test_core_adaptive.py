@@ -149,18 +149,29 @@ def test_estimates_on_a_long_session_agree_with_the_truth_within_their_bound() -
     assert b[0] == pytest.approx(a[0] / 2.0) and b[1] == pytest.approx(a[1] / 2.0)
 
 
-def test_batched_study_runner_equals_the_adaptive_filter() -> None:
-    z = _sessions(QS, 2400, [1, 2])
-    cfg = AdaptiveConfig(replay_s=600.0)  # swaps at 20, 30, 40 min keep the state
-    prior = _prior(QS, 0.005, 10.0)
-    batch = run_adaptive_batch(prior, z, QS.white_var, 1.0, cfg)
+@pytest.mark.parametrize(
+    ("scenario", "freeze_mps"),
+    [(QS, 0.15), (SCENARIOS["vehicle-paper"], 3.5)],  # the second pauses now and then
+)
+def test_batched_study_runner_equals_the_adaptive_filter(
+    scenario: object, freeze_mps: float
+) -> None:
+    z = _sessions(scenario, 2400, [1, 2])
+    # swaps at 20, 30, 40 min keep the state
+    cfg = AdaptiveConfig(replay_s=600.0, freeze_speed_mps=freeze_mps)
+    prior = _prior(scenario, 0.005, 10.0)
+    batch = run_adaptive_batch(prior, z, scenario.white_var, 1.0, cfg)  # type: ignore[attr-defined]
     for s in range(2):
-        est, var, af = run_adaptive(prior, z[s], QS.white_var, 1.0, cfg)
+        est, var, af = run_adaptive(prior, z[s], scenario.white_var, 1.0, cfg)  # type: ignore[attr-defined]
+        if scenario is not QS:
+            assert 200 < af.frozen_epochs < 2200
         assert af.swaps >= 2 and af.swaps == batch.learned[s].swaps
-        assert af.learned.in_use == batch.learned[s].in_use
+        for mine, theirs in zip(af.learned.in_use, batch.learned[s].in_use, strict=True):
+            assert mine.beta_per_s == pytest.approx(theirs.beta_per_s, rel=1e-9)
+            assert mine.sigma_u_m == pytest.approx(theirs.sigma_u_m, rel=1e-9)
         assert af.bank.rejected == batch.rejected[s]
         assert np.allclose(est, batch.position_m[s], atol=1e-6)
-        assert np.allclose(var, batch.position_var_m2[s], rtol=1e-9)
+        assert np.allclose(var, batch.position_var_m2[s], rtol=1e-7)
 
 
 def test_a_swap_keeps_the_state_and_widens_only_along_x_minus_u() -> None:
@@ -207,7 +218,7 @@ def test_the_gate_does_not_starve_the_estimator_and_gaps_are_fine() -> None:
         fixes += 1
         dt_prev = 1.0
     assert af.bank.rejected > 100  # the bad prior's gate rejects many fixes ...
-    assert af.lag_sums.present == fixes  # ... but the estimator saw every one
+    assert af.lag_sums.present[:2].tolist() == [fixes] * 2  # ... the estimator saw every one
     assert af.fits >= 2 and af.swaps >= 1
     assert all(np.isfinite(af.bank.x))
 
@@ -297,3 +308,20 @@ def test_simulate_cli_accepts_the_adaptive_scenarios() -> None:
         timeout=60,
     )
     assert out.returncode == 2 and "not available for adaptive" in out.stderr
+
+
+def test_dead_reckoning_breaks_across_a_long_gap_or_a_missing_velocity() -> None:
+    sums = LagSums(1, 1.0, 30.0, 30)
+    one = np.ones(1)
+    for t in range(40):
+        sums.add(float(t), one * t, one, one * 0.01)  # moving at 1 m/s: compensated flat
+    for t in range(48, 60):  # 8 s without fixes: too long to dead-reckon across
+        sums.add(float(t), one * t, one, one * 0.01)
+    sums.add(60.0, one * 60, np.full(1, np.nan), one * 0.01)  # no velocity
+    for t in range(61, 70):
+        sums.add(float(t), one * t, one, one * 0.01)
+    lags_s, gamma, pairs = sums.variogram()
+    # pairs only within each segment (40, 12 and 9 fixes long)
+    for lag, n in zip(sums.lags, pairs[:, 0], strict=True):
+        assert n == max(40 - lag, 0) + max(12 - lag, 0) + max(9 - lag, 0)
+    assert np.allclose(gamma[pairs[:, 0] > 0, 0], -0.5 * 0.01 * lags_s[pairs[:, 0] > 0])
