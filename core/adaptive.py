@@ -230,8 +230,16 @@ class LagSums:
         """
         if velocity_mps is not None:
             if math.isnan(float(np.dot(velocity_mps, velocity_mps))):
-                self.break_continuity()
-                return
+                absent = np.isnan(velocity_mps)
+                if absent.all():  # no velocity at all: the displacement is unknown
+                    self.break_continuity()
+                    return
+                # an axis without a measured velocity (NMEA has no vertical one) is not
+                # compensated: its raw fixes are used, as for an antenna that keeps its
+                # height on that axis
+                velocity_mps = np.where(absent, 0.0, velocity_mps)
+                if velocity_var is not None:
+                    velocity_var = np.where(absent, 0.0, velocity_var)
             if self._t_vel is not None and t_s - self._t_vel > MAX_DEAD_RECKONING_STEP_S:
                 self.break_continuity()  # too long to integrate the velocity across
             if self._vel is not None and self._t_vel is not None:

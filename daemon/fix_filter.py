@@ -30,16 +30,25 @@ Policies (each counted in :class:`FilterCounters`):
   the filter (the bank does this).
 * **R**: the configured white variances, scaled per epoch by the receiver's
   GST figures relative to their own running level (core/measurement.py).
+* **Self-calibration** (``filter.error.source = "adaptive"``): the error models
+  are learned while the daemon runs (core/adaptive.py), starting from the
+  configured ones; each change is logged, the learned models and their
+  uncertainties go into the MARKOVGPS report (``model``) and are saved with the
+  filter state. A change of fix quality restarts the learning too: the new
+  correction mode is a different error process.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from dataclasses import dataclass
 
 import numpy as np
+from markovgps.core.adaptive import AdaptiveConfig, AdaptiveFilter, LearnedModel
 from markovgps.core.design import BankDesign
+from markovgps.core.errors import ModelError
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import KalmanBank, StepReport
 from markovgps.core.measurement import GstScaler
@@ -49,6 +58,7 @@ from numpy.typing import NDArray
 from .gpsd_json import FilterReport, FixUncertainty
 
 FloatArray = NDArray[np.float64]
+log = logging.getLogger(__name__)
 
 _RTK = (FixStatus.RTK_FIXED, FixStatus.RTK_FLOAT)
 STATE_VERSION = 1
@@ -133,17 +143,29 @@ def _velocity_enu(epoch: Epoch) -> tuple[float, float, float]:
 class FixFilter:
     """Epoch-by-epoch smoothing; see the module docstring for the policies."""
 
-    def __init__(self, design: BankDesign, scaler: GstScaler, settings: FilterSettings) -> None:
+    def __init__(
+        self,
+        design: BankDesign,
+        scaler: GstScaler,
+        settings: FilterSettings,
+        adaptive: AdaptiveConfig | None = None,
+    ) -> None:
         if design.n_axes != 3:
             raise ValueError("the daemon filters three axes: east, north, up")
         self.design = design
         self.scaler = scaler
         self.settings = settings
-        self.bank = KalmanBank(
-            design,
-            gate_probability=settings.gate_probability,
-            outage_limit_s=settings.outage_limit_s,
+        self.adaptive_config = adaptive
+        self._bank_options = {
+            "gate_probability": settings.gate_probability,
+            "outage_limit_s": settings.outage_limit_s,
+        }
+        self.engine: KalmanBank | AdaptiveFilter = (
+            KalmanBank(design, **self._bank_options)  # type: ignore[arg-type]
+            if adaptive is None
+            else AdaptiveFilter(design, adaptive, **self._bank_options)  # type: ignore[arg-type]
         )
+        self._swaps_logged = 0
         self.frame: LocalFrame | None = (
             LocalFrame(*settings.reference) if settings.reference is not None else None
         )
@@ -152,6 +174,16 @@ class FixFilter:
         self._quality: str | None = None
         self._streak = 0
         self._restore: tuple[dict[str, object], float, float] | None = None
+
+    @property
+    def bank(self) -> KalmanBank:
+        """The live Kalman bank (a self-calibrating filter replaces it at each model swap)."""
+        return self.engine.bank if isinstance(self.engine, AdaptiveFilter) else self.engine
+
+    @property
+    def learned(self) -> LearnedModel | None:
+        """What self-calibration has learned (None when the error model is configured)."""
+        return self.engine.learned if isinstance(self.engine, AdaptiveFilter) else None
 
     # -- saved state -----------------------------------------------------------
     def snapshot(self) -> dict[str, object] | None:
@@ -165,6 +197,9 @@ class FixFilter:
             "reference": [self.frame.lat_deg, self.frame.lon_deg, self.frame.alt_m],
             "x": [float(v) for v in self.bank.x],
             "P": [[float(v) for v in row] for row in self.bank.P],
+            "adaptive": (
+                self.engine.to_state() if isinstance(self.engine, AdaptiveFilter) else None
+            ),
         }
 
     def restore(self, state: dict[str, object], *, max_age_s: float, max_distance_m: float) -> bool:
@@ -173,6 +208,14 @@ class FixFilter:
         Returns False (and arms nothing) for a state of another version or model."""
         if state.get("version") != STATE_VERSION or state.get("design") != repr(self.design):
             return False
+        learned = state.get("adaptive")
+        if self.adaptive_config is not None and isinstance(learned, dict):
+            try:  # the learned models come back at once; the Kalman state at the first fix
+                self.engine = AdaptiveFilter.from_state(
+                    self.design, learned, self.adaptive_config, **self._bank_options
+                )
+            except ModelError as exc:
+                log.warning("saved self-calibration state not used: %s", exc)
         self._restore = (state, max_age_s, max_distance_m)
         return True
 
@@ -197,7 +240,7 @@ class FixFilter:
         i = self.design.position_index
         if math.hypot(float(e) - x[i[0]], float(n) - x[i[1]]) > max_distance_m:
             return
-        phi, q = self.design.transition(age)
+        phi, q = self.bank.design.transition(age)
         self.frame = frame
         self.bank.x = phi @ x
         self.bank.P = phi @ P @ phi.T + q
@@ -224,7 +267,9 @@ class FixFilter:
         quality = quality_class(epoch.status)
         changed = self._quality is not None and quality != self._quality
         if changed and self.settings.reset_on_quality_change:
-            self.bank.reset_error_state()
+            self.engine.reset_error_state()
+            if isinstance(self.engine, AdaptiveFilter):
+                self.engine.restart_learning()
             c.quality_resets += 1
         self._quality = quality
         if quality == "rtk" and self.settings.rtk_passthrough:
@@ -257,7 +302,7 @@ class FixFilter:
             self._streak += 1
             limit = self.settings.reject_streak_reset
             if self._streak == limit:
-                self.bank.reset_error_state()
+                self.engine.reset_error_state()
                 c.streak_resets += 1
             elif self._streak >= 2 * limit:
                 # start again from this fix: it becomes the new filter's first epoch
@@ -278,10 +323,19 @@ class FixFilter:
         dt = 0.0 if self.last_time_s is None else time_s - self.last_time_s
         self.last_time_s = time_s
         r = self.scaler.variances(gst, dt)
-        return self.bank.step(dt, z, r)
+        report = self.engine.step(dt, z, r)
+        learned = self.learned
+        if learned is not None and learned.swaps != self._swaps_logged:
+            self._swaps_logged = learned.swaps
+            models = ", ".join(
+                f"{axis} beta {m.beta_per_s:.4g}/s sigma_u {m.sigma_u_m:.3g} m"
+                for axis, m in zip(("east", "north", "up"), learned.in_use, strict=True)
+            )
+            log.info("self-calibration: error model now %s", models)
+        return report
 
     def _restart(self, epoch: Epoch) -> None:
-        self.bank.reset()
+        self.engine.reset()
         self.frame = None if self.settings.reference is None else self.frame
         self.last_time_s = epoch.time_s
         self._streak = 0

@@ -31,6 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from markovgps.core.adaptive import LearnedModel
 from markovgps.core.errors import DeviceError, EndOfSourceError, MarkovGpsError
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
@@ -61,6 +62,28 @@ class PipelineCounters:
     source_losses: int = 0
     last_epoch_mono_s: float | None = None
     extra: dict[str, int] = field(default_factory=dict)
+
+
+def learned_object(learned: LearnedModel) -> dict[str, object]:
+    """The MARKOVGPS ``model`` member: the self-calibrated error model per axis.
+
+    ``beta``/``sigmaU`` are the models in use (1/s, m); ``betaFit``/``sigmaUFit`` the
+    latest estimates with the standard errors of their logarithms (about relative);
+    ``fits``, ``swaps`` and ``spanS`` count what they rest on.
+    """
+    axes: dict[str, object] = {}
+    for name, used, est in zip(
+        ("east", "north", "up"), learned.in_use, learned.estimates, strict=True
+    ):
+        axes[name] = {
+            "beta": used.beta_per_s,
+            "sigmaU": used.sigma_u_m,
+            "betaFit": est.beta_per_s,
+            "betaLogSe": est.beta_log_se,
+            "sigmaUFit": est.sigma_u_m,
+            "sigmaULogSe": est.sigma_u_log_se,
+        }
+    return {"fits": learned.fits, "swaps": learned.swaps, "spanS": learned.span_s, **axes}
 
 
 class Pipeline:
@@ -215,6 +238,9 @@ class Pipeline:
             ext: dict[str, Any] = gpsd_json.markovgps_object(
                 smoothed.report, raw=smoothed.raw, device=self.path
             )
+            learned = self.fix_filter.learned
+            if learned is not None:
+                ext["model"] = learned_object(learned)
             if self.truth is not None and epoch.time_s is not None:
                 true = self.truth(epoch.time_s)
                 if true is not None:

@@ -33,6 +33,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from markovgps.core.adaptive import AdaptiveConfig
 from markovgps.core.errors import ConfigError
 from markovgps.drivers.recording import Recorder, RecordingTee
 from markovgps.drivers.sources import open_source
@@ -76,11 +77,19 @@ def filter_settings(cfg: Config) -> FilterSettings:
 
 
 def make_filter(cfg: Config) -> FixFilter:
-    """A fresh :class:`FixFilter` for ``cfg``."""
+    """A fresh :class:`FixFilter` for ``cfg`` (self-calibrating when
+    ``filter.error.source = "adaptive"``, seeded with the configured error models)."""
     scaler = gst_scaler(cfg)
     if not cfg.measurement.use_gst:
         scaler.lo = scaler.hi = 1.0
-    return FixFilter(bank_design(cfg), scaler, filter_settings(cfg))
+    err = cfg.filter.error
+    adaptive = None
+    if err.source.value == "adaptive":
+        adaptive = AdaptiveConfig(
+            beta_range_per_s=err.adaptive_beta_range_per_s,
+            sigma_u_range_m=err.adaptive_sigma_u_range_m,
+        )
+    return FixFilter(bank_design(cfg), scaler, filter_settings(cfg), adaptive)
 
 
 def state_directory(cfg: Config) -> Path:

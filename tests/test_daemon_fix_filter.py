@@ -141,3 +141,28 @@ def test_state_snapshot_restores_at_an_agreeing_first_fix() -> None:
     stale.restore(state, max_age_s=60.0, max_distance_m=50.0)
     stale.process(_epoch(1700.0))
     assert not stale.counters.restored
+
+
+def test_self_calibration_learns_from_a_wrong_prior_and_persists() -> None:
+    from markovgps.core.adaptive import AdaptiveConfig
+    from markovgps.core.design import AxisDesign, BankDesign
+    from markovgps.core.models import ErrorModel
+
+    truth = sim_design("static")
+    wrong = BankDesign(
+        tuple(AxisDesign(a.vehicle, ErrorModel(0.05, 10.0)) for a in truth.axes), truth.velocity
+    )
+    scaler = GstScaler(SIM_WHITE_SIGMA_M, SIM_WHITE_SIGMA_MPS)
+    ff = FixFilter(wrong, scaler, FilterSettings(), AdaptiveConfig())
+    for epoch, _ in _sim_epochs(3600, seed=12):
+        ff.process(epoch)
+    learned = ff.learned
+    assert learned is not None and learned.fits > 0 and learned.swaps > 0
+    for model, axis in zip(learned.in_use, truth.axes, strict=True):
+        assert axis.error is not None
+        assert abs(math.log(model.sigma_u_m / axis.error.sigma_u_m)) < math.log(1.6)
+    state = ff.snapshot()
+    assert state is not None and state["adaptive"] is not None
+    again = FixFilter(wrong, scaler, FilterSettings(), AdaptiveConfig())
+    assert again.restore(state, max_age_s=3600.0, max_distance_m=50.0)
+    assert again.learned is not None and again.learned.in_use == learned.in_use
