@@ -102,8 +102,8 @@ def covariance_step(
     """
     P_pred = _dgemm(1.0, _dgemm(1.0, phi, P), phi, beta=1.0, c=q, trans_b=1)
     HP = _dgemm(1.0, H, P_pred)  # = (P_pred H^T)^T
-    # np.diag(r).T and _eye_f(N) are Fortran-ordered, so BLAS takes them without a copy
-    S = _dgemm(1.0, HP, H, beta=1.0, c=np.diag(r).T, trans_b=1, overwrite_c=1)
+    S = _dgemm(1.0, HP, H, trans_b=1)
+    S.ravel(order="K")[:: S.shape[0] + 1] += r  # the diagonal, through a view in memory order
     _, KT, info = _dposv(S, HP, lower=1, overwrite_a=1)
     if info != 0:
         raise ModelError(f"innovation covariance is not positive definite (dposv info={info})")
@@ -370,7 +370,8 @@ class KalmanBank:
         # rhs = [H P_pred | y] (m x (N+1), Fortran order): one solve gives K^T and S^-1 y
         rhs = np.empty((m, N + 1), order="F")
         HP = _dgemm(1.0, H, P_pred, c=rhs[:, :N], overwrite_c=1)  # written into rhs
-        S = _dgemm(1.0, HP, H, beta=1.0, c=np.diag(r), trans_b=1, overwrite_c=1)
+        S = _dgemm(1.0, HP, H, trans_b=1)
+        S.ravel(order="K")[:: m + 1] += r  # the diagonal, through a view in memory order
         y = _dgemv(-1.0, H, x_pred, beta=1.0, y=z)
         rhs[:, N] = y
         chol, sol, info = _dposv(S, rhs, lower=1, overwrite_a=1, overwrite_b=1)
