@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("markovgps.daemon.record_cmd", "record a receiver's raw bytes for replay"),
     "calibrate": ("markovgps.daemon.calibrate_cmd", "error analysis of a static session"),
     "decode": ("markovgps.daemon.decode_cmd", "print a recorded file's epochs as gpsd TPV JSON"),
+    "replay": ("markovgps.daemon.replay_cmd", "filter (and smooth) a recorded session offline"),
     "check-config": ("markovgps.daemon.check_config_cmd", "validate and print a configuration"),
     "run": ("markovgps.daemon.run_cmd", "run the daemon (the same as markovgpsd)"),
     "watch": ("markovgps.daemon.watch_cmd", "print the smoothed fixes a daemon serves"),

@@ -1,0 +1,191 @@
+"""``markovgps replay SESSION``: the daemon's pipeline over a recorded session, offline.
+
+SESSION is a file (a gpsd ``.log``, a plain capture or one of our recordings) or a device
+URI (``replay:PATH``, ``sim:?seed=1``, any live device). Replays and the simulator run as
+fast as they can (their ``speed`` is set to ``inf``); a source that never ends (``sim:``,
+a looping replay) needs ``--max-epochs``; a live one runs until ``--max-epochs`` or Ctrl-C.
+
+Every epoch is filtered by the daemon's own FixFilter with the configuration
+(``--config``, as the daemon resolves it), so replay and live cannot differ. ``--smooth``
+adds the fixed-interval (RTS) smoothed fixes (:mod:`.session_smoother`). ``--out FILE``
+writes every epoch in the format the suffix names (.csv, .gpx, .jsonl; see
+:mod:`.session_export`). The summary (:mod:`.session_summary`) goes to stdout; progress
+goes to stderr when it is a terminal.
+
+Exit status: 0, 2 when the session cannot be read or the output not written, 78 for an
+invalid configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING, TextIO
+
+from markovgps.core.errors import MarkovGpsError
+from markovgps.drivers.sources.uri import DeviceUri, ReplaySettings, SimSettings, parse
+
+from .config import EX_CONFIG, SYSTEM_CONFIG_PATH, ConfigInvalidError, load_daemon_config
+
+if TYPE_CHECKING:
+    from .replay_session import ReplayRow
+
+PROGRESS_INTERVAL_S = 0.25
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``markovgps replay``."""
+    parser.add_argument(
+        "session", help="gpsd .log, plain capture, markovgps recording, or a device URI"
+    )
+    parser.add_argument(
+        "--config",
+        metavar="FILE",
+        type=Path,
+        default=None,
+        help=f"configuration file (default: {SYSTEM_CONFIG_PATH} when it exists, "
+        "else the built-in defaults)",
+    )
+    parser.add_argument(
+        "--smooth", action="store_true", help="add the RTS-smoothed fixes (fixed interval)"
+    )
+    parser.add_argument(
+        "--out",
+        metavar="FILE",
+        type=Path,
+        default=None,
+        help="write every epoch: .csv, .gpx or .jsonl",
+    )
+    parser.add_argument(
+        "--max-epochs",
+        metavar="N",
+        type=int,
+        default=None,
+        help="stop after N epochs (needed for sources that never end, e.g. sim:)",
+    )
+
+
+def session_uri(session: str) -> DeviceUri:
+    """The URI of SESSION: an existing file is replayed; replays and sims run unpaced.
+
+    Raises UriError for a bad URI, MarkovGpsError for a missing file.
+    """
+    path = Path(session)
+    if path.exists():
+        return DeviceUri("replay", f"replay:{path}", ReplaySettings(str(path), speed=math.inf))
+    if ":" not in session:
+        raise MarkovGpsError(f"{session}: no such file (and not a device URI)")
+    uri = parse(session)
+    s = uri.settings
+    if isinstance(s, ReplaySettings | SimSettings):
+        uri = dataclasses.replace(uri, settings=dataclasses.replace(s, speed=math.inf))
+    return uri
+
+
+def never_ends(uri: DeviceUri) -> bool:
+    """True for the simulator and a replay that loops forever."""
+    s = uri.settings
+    return isinstance(s, SimSettings) or (isinstance(s, ReplaySettings) and s.loop is None)
+
+
+class _Progress:
+    """One status line on stderr, updated at most every PROGRESS_INTERVAL_S, if a terminal."""
+
+    def __init__(self, stream: TextIO) -> None:
+        self.stream = stream
+        self.active = stream.isatty()
+        self._last_s = 0.0
+
+    def track(self, rows: Iterable[ReplayRow], label: str) -> Iterator[ReplayRow]:
+        from .gpsd_json import iso8601_ms
+
+        for n, row in enumerate(rows, 1):
+            now = time.monotonic()
+            if self.active and now - self._last_s >= PROGRESS_INTERVAL_S:
+                self._last_s = now
+                when = "" if row.time_s is None else f", {iso8601_ms(row.time_s)}"
+                self.stream.write(f"\r\x1b[K{label}: {n} epochs{when}")
+                self.stream.flush()
+            yield row
+        self.done()
+
+    def done(self) -> None:
+        if self.active:
+            self.stream.write("\r\x1b[K")
+            self.stream.flush()
+
+
+def _error(text: str) -> int:
+    print(f"markovgps replay: {text}", file=sys.stderr)
+    return 2
+
+
+def run(args: argparse.Namespace) -> int:
+    """Replay, filter, smooth, write and summarise (see the module docstring)."""
+    from markovgps.drivers.sources import open_source
+
+    from .replay_session import SessionReplay
+    from .service import make_filter
+    from .session_export import format_of, write_rows
+    from .session_smoother import smooth_rows
+    from .session_summary import SessionSummary
+
+    try:
+        cfg = load_daemon_config(args.config)
+    except ConfigInvalidError as err:
+        print(f"markovgps replay: {err}", file=sys.stderr)
+        return EX_CONFIG
+    out: Path | None = args.out
+    try:
+        if out is not None:
+            format_of(out)
+        uri = session_uri(args.session)
+        if args.max_epochs is None and never_ends(uri):
+            raise MarkovGpsError(f"{uri}: this source never ends; give --max-epochs")
+        if args.max_epochs is not None and args.max_epochs < 1:
+            raise MarkovGpsError(f"--max-epochs {args.max_epochs}: need at least 1")
+        source = open_source(uri)
+        fix_filter = make_filter(cfg)
+        replay = SessionReplay(
+            source, fix_filter, max_epochs=args.max_epochs, record_steps=args.smooth
+        )
+        replay.open()
+    except MarkovGpsError as exc:
+        return _error(str(exc))
+    progress = _Progress(sys.stderr)
+    rows: Iterable[ReplayRow] = progress.track(replay.rows(), "replay")
+    if args.smooth:
+        collected = list(rows)
+        # the model the filter has at the end: the configured one, or what it learned
+        design = fix_filter.bank.design
+        rows = smooth_rows(design, collected, replay.row_steps, replay.steps)
+    summary = SessionSummary()
+    rows = summary.observe(rows)
+    try:
+        if out is not None:
+            write_rows(rows, out, smooth=args.smooth, truth=replay.truth is not None, name=str(uri))
+        else:
+            for _ in rows:
+                pass
+    except OSError as exc:
+        return _error(f"{out}: {exc.strerror or exc}")
+    except MarkovGpsError as exc:
+        return _error(str(exc))
+    print(f"session: {uri}")
+    for line in summary.lines():
+        print(line)
+    d, c = replay.decoder_counters, fix_filter.counters
+    print(
+        f"filter: {c.passed_through} passed through (RTK), {c.quality_resets} quality resets, "
+        f"{c.streak_resets} gate-streak resets, {c.reanchors} re-anchors, "
+        f"{c.out_of_order} out of order"
+    )
+    print(f"decoder: {d.bytes_discarded} bytes discarded, {d.bad_checksums} bad checksums")
+    if replay.interrupted:
+        print("interrupted: true")
+    return 0

@@ -1,0 +1,133 @@
+"""Fixed-interval (RTS) smoothing of a replayed session, over the filter's own steps.
+
+The online filter's steps (:class:`~markovgps.daemon.replay_session.FilterStep`: dt, z, R
+and the frame, exactly as the daemon's FixFilter fed its bank) are cut into segments at
+every restart of the filter (first fix, outage, RTK hand-over, gate streak, fix-quality
+change). Per segment the data-independent gains are computed once
+(:func:`markovgps.core.kalman.gain_schedule`, any dt, absent rows exact), the forward pass
+is :func:`~markovgps.core.kalman.run_schedule` and the backward pass
+:func:`markovgps.core.smoother.smooth`. Epochs the gate rejected are absent rows here too,
+so the forward pass is the online filter's (up to its steady-state shortcut).
+
+The model is the one the caller gives: for a self-calibrating filter, the error model it
+has learned by the end of the session (the online filter ran on earlier guesses, so then
+the forward pass is not the online filter's).
+
+Each segment is smoothed in the frame of its first step; z measured in another frame (the
+filter re-anchors after 10 km) is moved into it through geodetic coordinates (velocity
+rows as they are: the frames' rotation is neglected, as the filter does). The smoothed ENU
+positions go back to geodetic with that frame.
+
+Memory: the schedule keeps five N x N matrices per epoch (N = 12: about 6 kB per epoch,
+20 MB per hour of 1 Hz fixes).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from markovgps.core.design import BankDesign
+from markovgps.core.frames import LocalFrame
+from markovgps.core.kalman import gain_schedule, run_schedule
+from markovgps.core.smoother import smooth, smoother_gains
+from numpy.typing import NDArray
+
+from .replay_session import FilterStep, ReplayRow
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class SmoothedSteps:
+    """Per step (S,): smoothed and forward-filtered geodetic positions (S, 3) as
+    (lat_deg, lon_deg, alt_m), and the smoothed 1-sigma (S, 3) east/north/up in metres.
+    Rows of steps outside any usable segment are NaN."""
+
+    smoothed: FloatArray
+    forward: FloatArray
+    sigma_m: FloatArray
+
+
+def segments(steps: Sequence[FilterStep]) -> list[range]:
+    """Index ranges of ``steps`` between the filter's restarts."""
+    starts = [k for k, s in enumerate(steps) if s.restart or k == 0]
+    ends = [*starts[1:], len(steps)]
+    return [range(a, b) for a, b in zip(starts, ends, strict=True) if b > a]
+
+
+def _measurements(steps: Sequence[FilterStep], frame: LocalFrame) -> FloatArray:
+    """z (T, 6) of ``steps`` in ``frame``; gated steps are all absent."""
+    z = np.array([s.z for s in steps], dtype=np.float64)
+    for k, s in enumerate(steps):
+        if not s.accepted:
+            z[k] = math.nan
+        elif s.frame is not None and s.frame is not frame and not np.isnan(z[k, 0]):
+            up = z[k, 4]
+            lat, lon, alt = s.frame.to_geodetic(z[k, 0], z[k, 2], 0.0 if np.isnan(up) else up)
+            e, n, u = frame.to_enu(lat, lon, alt)
+            z[k, 0], z[k, 2], z[k, 4] = float(e), float(n), math.nan if np.isnan(up) else float(u)
+    return z
+
+
+def smooth_steps(design: BankDesign, steps: Sequence[FilterStep]) -> SmoothedSteps:
+    """The RTS smoother over every segment of ``steps`` (see the module docstring)."""
+    S = len(steps)
+    out = np.full((S, 3), math.nan)
+    fwd = np.full((S, 3), math.nan)
+    sig = np.full((S, 3), math.nan)
+    pos = design.position_index
+    for seg in segments(steps):
+        part = steps[seg.start : seg.stop]
+        frame = part[0].frame
+        if frame is None:
+            continue
+        z = _measurements(part, frame)
+        dt_s = np.array([s.dt_s for s in part], dtype=np.float64)
+        r = np.array([s.r for s in part], dtype=np.float64)
+        schedule = gain_schedule(design, dt_s, r, ~np.isnan(z))
+        x_pred, x_filt = run_schedule(schedule, z)
+        gains = smoother_gains(schedule)
+        x_smooth = smooth(gains, x_pred, x_filt)
+        for target, x in ((out, x_smooth), (fwd, x_filt)):
+            lat, lon, alt = frame.to_geodetic(x[:, pos[0]], x[:, pos[1]], x[:, pos[2]])
+            target[seg.start : seg.stop] = np.column_stack((lat, lon, alt))
+        var = gains.P_smooth[:, pos, pos]
+        sig[seg.start : seg.stop] = np.sqrt(np.maximum(var, 0.0))
+    return SmoothedSteps(out, fwd, sig)
+
+
+def smooth_rows(
+    design: BankDesign,
+    rows: Sequence[ReplayRow],
+    row_steps: Sequence[int | None],
+    steps: Sequence[FilterStep],
+) -> list[ReplayRow]:
+    """``rows`` with their ``smooth_*`` members from :func:`smooth_steps` (filtered rows
+    only; the height and its sigma only where the filtered fix has a height)."""
+    if not steps:
+        return list(rows)
+    result = smooth_steps(design, steps)
+    out: list[ReplayRow] = []
+    for row, k in zip(rows, row_steps, strict=True):
+        if k is None or not row.filtered or math.isnan(result.smoothed[k, 0]):
+            out.append(row)
+            continue
+        lat, lon, alt = (float(v) for v in result.smoothed[k])
+        se, sn, su = (float(v) for v in result.sigma_m[k])
+        vertical = row.alt_m is not None
+        out.append(
+            dataclasses.replace(
+                row,
+                smooth_lat_deg=lat,
+                smooth_lon_deg=lon,
+                smooth_alt_m=alt if vertical else None,
+                smooth_sigma_e_m=se,
+                smooth_sigma_n_m=sn,
+                smooth_sigma_u_m=su if vertical else None,
+            )
+        )
+    return out
