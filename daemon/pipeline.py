@@ -47,6 +47,8 @@ from .server import GpsdServer
 log = logging.getLogger(__name__)
 
 READ_TIMEOUT_S = 0.25
+#: Items handed from the reader thread to the event loop and not yet processed, at most.
+MAX_IN_FLIGHT = 64
 
 
 @dataclass
@@ -110,12 +112,13 @@ class Pipeline:
         self.truth = truth
         self.on_epoch = on_epoch
         self.path = source.path
-        self.decoder = StreamDecoder(self.path, date_hint=getattr(source, "date_hint", None))
+        self.decoder = StreamDecoder(self.path)
         self.decoder.on_frame = self._on_frame
         self.counters = PipelineCounters()
         self.finished = asyncio.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop = threading.Event()
+        self._in_flight = threading.BoundedSemaphore(MAX_IN_FLIGHT)
         self._thread: threading.Thread | None = None
         self._silent = False
         self._active = False
@@ -161,6 +164,9 @@ class Pipeline:
             log.error("%s: cannot open: %s", self.path, exc)
             loop.call_soon_threadsafe(self.finished.set)
             return
+        hint = getattr(self.source, "date_hint", None)  # a replayed gpsd log's "# Date:"
+        if hint is not None:
+            loop.call_soon_threadsafe(self.decoder.set_date_hint, hint)
         loop.call_soon_threadsafe(self._device_changed, True)
         while not self._stop.is_set():
             try:
@@ -171,7 +177,14 @@ class Pipeline:
             except DeviceError as exc:
                 log.error("%s: %s", self.path, exc)
                 break
-            if item is not None:
+            if item is None:
+                continue
+            # back-pressure: a source faster than the loop (a replay at speed=inf) waits
+            # here instead of queueing without bound
+            while not self._in_flight.acquire(timeout=READ_TIMEOUT_S):
+                if self._stop.is_set():
+                    break
+            else:
                 loop.call_soon_threadsafe(self._on_item, item)
         loop.call_soon_threadsafe(self._finish)
 
@@ -183,6 +196,7 @@ class Pipeline:
 
     # -- event loop side -------------------------------------------------------
     def _on_item(self, item: Chunk | Epoch) -> None:
+        self._in_flight.release()
         try:
             if isinstance(item, Chunk):
                 self.counters.chunks += 1

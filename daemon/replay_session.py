@@ -15,7 +15,6 @@ no hook for this; :class:`_StepTap` wraps its engine's ``step`` and records each
 
 from __future__ import annotations
 
-import datetime as dt
 import logging
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -116,17 +115,6 @@ class _StepTap:
         return report
 
 
-def date_hint(source: ByteSource | EpochSource) -> dt.date | None:
-    """The date a gpsd log's ``# Date:`` header gives (after ``open``), else None."""
-    text = getattr(source, "date_text", None)
-    if isinstance(text, str):
-        try:
-            return dt.date.fromisoformat(text.strip()[:10])
-        except ValueError:
-            return None
-    return None
-
-
 class SessionReplay:
     """A source through the daemon's decoder and filter; see the module docstring.
 
@@ -167,7 +155,9 @@ class SessionReplay:
     def open(self) -> None:
         """Open the source (DeviceError when it cannot be) and set the decoder's date."""
         self.source.open()
-        self.decoder = StreamDecoder(self.source.path, date_hint=date_hint(self.source))
+        self.decoder = StreamDecoder(
+            self.source.path, date_hint=getattr(self.source, "date_hint", None)
+        )
 
     def rows(self) -> Iterator[ReplayRow]:
         """One row per epoch, in stream order, until the source ends or ``max_epochs``."""

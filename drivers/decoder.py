@@ -108,6 +108,12 @@ class StreamDecoder:
             frames=dict(stats.frames),
         )
 
+    def set_date_hint(self, hint: date) -> None:
+        """The day the session was recorded (a log's ``# Date:``): century and week rollover."""
+        self.date_hint = hint
+        self.nmea.set_date_hint(hint)
+        self.tsip.set_date_hint(hint)
+
     def feed(self, chunk: bytes, rx_time_s: float | None = None) -> list[object]:
         """Reports completed by ``chunk`` (received at ``rx_time_s``, POSIX seconds)."""
         frames = self.framer.feed(chunk, rx_time_s)
@@ -178,9 +184,7 @@ class StreamDecoder:
             elif protocol == "comment":
                 hint = parse_date_comment(frame.payload)
                 if hint is not None:
-                    self.date_hint = hint
-                    self.nmea.set_date_hint(hint)
-                    self.tsip.set_date_hint(hint)
+                    self.set_date_hint(hint)
             elif protocol == "link":
                 self._link_events += 1
                 kind = LINK_NAMES[frame.raw[0]]

@@ -248,3 +248,19 @@ def test_watch_client_prints_smoothed_lines(tmp_path: Path) -> None:
     assert all("true error" in line and "sigma h" in line for line in lines)
     stamp = lines[0].split()[0]
     assert len(stamp) == 24 and stamp.endswith("Z") and stamp[10] == "T"  # ISO-8601, ms
+
+
+def test_replayed_log_date_header_reaches_the_daemons_decoder(
+    tmp_path: Path, gpsd_testdata: Path
+) -> None:
+    """A Lassen iQ reports a 10-bit GPS week: only the log's "# Date:" places it in 2006."""
+    log = gpsd_testdata / "trimble" / "trimble-lassen_iq.log"
+    port = free_port()
+    with daemon(_config(tmp_path, port, f"replay:{log}?speed=inf&loop=forever")) as proc:
+        client = Client(port)
+        objs = client.until(lambda o: len([x for x in o if x.get("class") == "TPV"
+                                           and "time" in x]) >= 2)  # fmt: skip
+        times = [str(x["time"]) for x in objs if x.get("class") == "TPV" and "time" in x]
+        assert all(t.startswith("2006-11-2") for t in times), times[:3]
+        client.close()
+        _stop(proc)

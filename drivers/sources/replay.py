@@ -79,6 +79,17 @@ class ReplaySource(ByteSource):
         """The gpsd log's ``# Date:`` value (``yyyy-mm-dd``), or None."""
         return self.header.get("Date")
 
+    @property
+    def date_hint(self) -> dt.date | None:
+        """The ``# Date:`` header as a date (known after :meth:`open`), for the decoder."""
+        text = self.date_text
+        if text is None:
+            return None
+        try:
+            return dt.date.fromisoformat(text.strip()[:10])
+        except ValueError:
+            return None
+
     def open(self) -> None:
         path = Path(self._settings.path)
         try:
