@@ -205,7 +205,7 @@ def load_fixes(session: str, duration_s: float | None = None) -> Sequence[Fix]:
     if not path.is_file():
         if ":" in session:  # a device URI: serial:, usb:, tcp://, gpsd://, replay:, sim:
             return _read_device(session, duration_s)
-        raise ProtocolError(f"{session}: no such file (and not a device URI)")
+        raise ProtocolError(f"{session}: not a file (and not a device URI)")
     try:
         decoder_module = importlib.import_module("markovgps.drivers.decoder")
     except ImportError:
