@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+
 from markovgps.core.adaptive import AdaptiveFilter, LagSums
 from markovgps.core.comparison import SCENARIOS
 from markovgps.core.design import AxisDesign, BankDesign

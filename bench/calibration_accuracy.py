@@ -24,6 +24,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from gm_series import TABLE2, gm_series
+
 from markovgps.core.calibration import calibrate_axis
 
 WHITE = (0.5, 0.75, 1.0)

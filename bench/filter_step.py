@@ -27,6 +27,7 @@ import time
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+
 from markovgps.core.batch import filter_session
 from markovgps.core.comparison import SCENARIOS
 from markovgps.core.kalman import KalmanBank

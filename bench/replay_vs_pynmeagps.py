@@ -19,9 +19,10 @@ import time
 from functools import reduce
 from operator import xor
 
+from pynmeagps import VALCKSUM, NMEAReader
+
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch
-from pynmeagps import VALCKSUM, NMEAReader
 
 CHUNK_BYTES = 4096
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from markovgps.core.calibration import AxisCalibration, ErrorSeries, SessionCalibration
 from markovgps.core.gauss_markov_fit import gm_correlation
 

@@ -30,8 +30,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 import numpy.typing as npt
-from markovgps.core.errors import ModelError
 from numpy.polynomial import chebyshev
+
+from markovgps.core.errors import ModelError
 
 PROBABILITY_95 = 0.95
 _CIRCLE_NODES = 24

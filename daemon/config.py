@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import tomli_w
+
 from markovgps.core.design import AxisDesign, BankDesign, VelocityModel
 from markovgps.core.errors import UriError
 from markovgps.core.measurement import GstScaler

@@ -46,6 +46,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
+
 from markovgps.core.adaptive import AdaptiveConfig, AdaptiveFilter, LearnedModel
 from markovgps.core.design import BankDesign
 from markovgps.core.errors import ModelError
@@ -53,7 +55,6 @@ from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import KalmanBank, StepReport
 from markovgps.core.measurement import GstScaler
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
-from numpy.typing import NDArray
 
 from .gpsd_json import FilterReport, FixUncertainty
 

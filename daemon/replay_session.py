@@ -20,13 +20,14 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
+
 from markovgps.core.errors import EndOfSourceError
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import StepReport
 from markovgps.drivers.decoder import DecoderCounters, StreamDecoder
 from markovgps.drivers.epoch import Epoch
 from markovgps.drivers.sources.base import ByteSource, Chunk, EpochSource
-from numpy.typing import NDArray
 
 from .fix_filter import FixFilter, SmoothedFix, _height_m
 

@@ -30,11 +30,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
+
 from markovgps.core.design import BankDesign
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import gain_schedule, run_schedule
 from markovgps.core.smoother import smooth, smoother_gains
-from numpy.typing import NDArray
 
 from .replay_session import FilterStep, ReplayRow
 

@@ -20,8 +20,9 @@ from array import array
 from collections.abc import Iterable, Iterator
 
 import numpy as np
-from markovgps.core.frames import LocalFrame
 from numpy.typing import NDArray
+
+from markovgps.core.frames import LocalFrame
 
 from .replay_session import ReplayRow
 

@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from markovgps.core.frames import LocalFrame
 from scipy import linalg, signal
+
+from markovgps.core.frames import LocalFrame
 
 FloatArray = npt.NDArray[np.float64]
 

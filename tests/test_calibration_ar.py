@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 from gm_series import TABLE2, gm_series, one_step_prediction_var
+from scipy import linalg
+
 from markovgps.core import ar_models
 from markovgps.core.ar_models import (
     KNEE_LOG_DROP,
@@ -17,7 +19,6 @@ from markovgps.core.ar_models import (
 )
 from markovgps.core.calibration import calibrate_axis
 from markovgps.core.errors import ModelError
-from scipy import linalg
 
 
 def exact_prediction_vars(

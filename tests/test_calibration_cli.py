@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from gm_series import MARKER, TABLE2, static_session, write_session_csv
+
 from markovgps.core.calibration import calibrate_session, error_series
 from markovgps.core.frames import LocalFrame
 from markovgps.daemon import calibrate_cmd, calibration_plots, cli

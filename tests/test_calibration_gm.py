@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from gm_series import TABLE2, gm_series
+
 from markovgps.core.errors import ModelError
 from markovgps.core.gauss_markov_fit import X_1E, GaussMarkovFit, fit_gauss_markov
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from gm_series import MARKER, TABLE2, static_session
+
 from markovgps.core.calibration import calibrate_session, error_series, regularise
 from markovgps.core.errors import ModelError
 from markovgps.core.frames import LocalFrame, geodetic_to_ecef

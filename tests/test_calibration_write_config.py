@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from gm_series import static_session, write_session_csv
+
 from markovgps.daemon import cli
 from markovgps.daemon.config import ErrorSource, MotionModel, load_config
 

@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+
 from markovgps.core.adaptive import (
     BLOCK_SLOTS,
     AdaptiveConfig,

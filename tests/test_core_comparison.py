@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+
 from markovgps.core.chi2 import chi2_cdf, chi2_quantile
 from markovgps.core.comparison import AXES, FILTERS, SCENARIOS, compare
 from markovgps.core.measurement import GstScaler

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from markovgps.core.batch import filter_session
 from markovgps.core.comparison import SCENARIOS
 from markovgps.core.covariance_analysis import position_error_variance

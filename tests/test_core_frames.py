@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from markovgps.core.frames import (
     WGS84_A_M,
     WGS84_B_M,

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from markovgps.core.comparison import PAPER_TABLE2
 from markovgps.core.errors import ModelError
 from markovgps.core.models import (

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
+
 from markovgps.core.errors import ModelError
 from markovgps.daemon.confidence import (
     circle_radius_exact_m,
@@ -14,7 +16,6 @@ from markovgps.daemon.confidence import (
     sphere_radius_exact_m,
     sphere_radius_m,
 )
-from scipy import stats
 
 
 @pytest.mark.parametrize("radius", [circle_radius_exact_m, circle_radius_m])

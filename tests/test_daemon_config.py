@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, get_type_hints
 
 import pytest
+
 from markovgps.core.design import VelocityModel
 from markovgps.core.errors import ConfigError
 from markovgps.core.models import ErrorModel

@@ -21,6 +21,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from conftest import free_port, require_program
+
 from markovgps.drivers.sources.sim import SimSource
 from markovgps.drivers.sources.uri import SimSettings
 

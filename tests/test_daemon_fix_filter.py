@@ -6,6 +6,7 @@ import dataclasses
 import math
 
 import numpy as np
+
 from markovgps.core.frames import LocalFrame
 from markovgps.core.measurement import GstScaler
 from markovgps.daemon.fix_filter import FilterSettings, FixFilter

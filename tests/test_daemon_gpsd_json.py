@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from markovgps.daemon import gpsd_json
 from markovgps.daemon.confidence import sphere_radius_m
 from markovgps.daemon.gpsd_json import FixUncertainty, dumps

@@ -5,11 +5,12 @@ from __future__ import annotations
 import math
 
 import pytest
+from pynmeagps import NMEAReader
+
 from markovgps.daemon import nmea_out
 from markovgps.daemon.gpsd_json import FixUncertainty
 from markovgps.drivers import nmea_out as nmea_writers
 from markovgps.drivers.epoch import Dops, Epoch, FixMode, FixStatus
-from pynmeagps import NMEAReader
 
 EPOCH = Epoch(
     device="d",

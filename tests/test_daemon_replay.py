@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+
 from markovgps.core.frames import LocalFrame
 from markovgps.daemon.cli import main
 from markovgps.daemon.config import DEFAULTS

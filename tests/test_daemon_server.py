@@ -12,6 +12,7 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 
 import pytest
+
 from markovgps.daemon import gpsd_json
 from markovgps.daemon.server import GpsdServer
 from markovgps.daemon.socket_activation import ActivatedSocket

@@ -19,6 +19,7 @@ from types import ModuleType
 
 import pytest
 from conftest import require, require_program
+
 from markovgps.daemon import gpsd_json
 from markovgps.daemon.gpsd_json import FilterReport
 from markovgps.daemon.server import GpsdServer

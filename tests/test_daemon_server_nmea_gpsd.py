@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 from conftest import free_port, require
+
 from markovgps.daemon.gpsd_json import FixUncertainty
 from markovgps.daemon.nmea_out import fix_sentences
 from markovgps.daemon.server import GpsdServer

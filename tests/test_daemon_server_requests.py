@@ -6,6 +6,7 @@ import json
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from markovgps.daemon.client_requests import (
     BadCommand,
     Command,

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 from conftest import free_port, require
+
 from markovgps.daemon.server import GpsdServer
 
 SEQUENCES = [

@@ -9,6 +9,7 @@ import struct
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from markovgps.drivers.dcol import DcolDecoder, split_frames
 from markovgps.drivers.dcol_encode import (
     encode_gps_ephemeris,

@@ -41,6 +41,8 @@ import subprocess
 from pathlib import Path
 
 from conftest import require_program
+from rinex3_reader import ObsFile, read_nav, read_obs
+
 from markovgps.drivers.dcol import DcolDecoder, split_frames
 from markovgps.drivers.dcol_encode import (
     encode_gps_ephemeris,
@@ -58,7 +60,6 @@ from markovgps.drivers.trimble_records import (
     RawMeasurementEpoch,
     SvMeasurement,
 )
-from rinex3_reader import ObsFile, read_nav, read_obs
 
 WEEK = 2100
 TOW0_MS = 93_600_000.0

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
+
 from markovgps.daemon.cli import main
 from markovgps.drivers.recording import RecordingWriter
 from markovgps.drivers.sources.base import Chunk

@@ -19,6 +19,7 @@ from datetime import datetime
 from pathlib import Path
 
 import pytest
+
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch
 from markovgps.drivers.framing import Framer

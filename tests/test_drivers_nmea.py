@@ -11,12 +11,13 @@ import datetime
 from pathlib import Path
 
 import pytest
+from pynmeagps import VALCKSUM, NMEAReader
+
 from markovgps.drivers import nmea
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import FixStatus
 from markovgps.drivers.framing import Framer
 from markovgps.drivers.gpsd_log import read_gpsd_log
-from pynmeagps import VALCKSUM, NMEAReader
 
 # Sentences both parsers see differently on purpose: substring of the sentence -> reason.
 # None in the current logs; the known cases (a malformed time or angle, which pynmeagps keeps

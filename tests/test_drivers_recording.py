@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+
 from markovgps.core.errors import ProtocolError
 from markovgps.drivers.recording import (
     Recorder,

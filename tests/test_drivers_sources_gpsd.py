@@ -19,6 +19,7 @@ from typing import Any
 
 import pytest
 from conftest import free_port, require_program
+
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
 from markovgps.drivers.sources import Backoff, open_source
 from markovgps.drivers.sources.gpsd_upstream import GpsdSource, parse_gpsd_time, tpv_to_epoch

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 from conftest import StepClock
+
 from markovgps.core.errors import EndOfSourceError
 from markovgps.drivers.recording import RecordingWriter
 from markovgps.drivers.sources import Chunk, open_source

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 from conftest import StepClock
+
 from markovgps.core.errors import DeviceLostError
 from markovgps.drivers.sources import Backoff, Chunk, ReconnectingSource
 from markovgps.drivers.sources.serialport import SerialSource

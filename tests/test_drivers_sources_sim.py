@@ -6,6 +6,7 @@ import itertools
 import math
 
 from conftest import StepClock
+
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch, FixMode
 from markovgps.drivers.sources import open_source

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 from conftest import StepClock
+
 from markovgps.drivers.sources import Backoff, open_source
 from markovgps.drivers.sources.reconnect import ReconnectingSource
 from markovgps.drivers.sources.tcp import TcpSource

@@ -6,6 +6,7 @@ import importlib.util
 import math
 
 import pytest
+
 from markovgps.core.errors import DeviceError, UriError
 from markovgps.drivers.sources import SIM_FACTORY, ReconnectingSource, open_source, parse
 from markovgps.drivers.sources.gpsd_upstream import GpsdSource

@@ -21,6 +21,7 @@ from typing import Any
 import pytest
 import usb.backend
 import usb.core
+
 from markovgps.core.errors import DeviceError
 from markovgps.drivers.sources import Backoff, ReconnectingSource, ftdi, open_source
 from markovgps.drivers.sources.uri import LineSettings, UsbSettings

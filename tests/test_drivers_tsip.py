@@ -11,6 +11,7 @@ from functools import reduce
 from operator import xor
 
 import pytest
+
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
 from markovgps.drivers.sky import Sky

@@ -10,6 +10,7 @@ import time
 
 import pytest
 from conftest import require_program
+
 from markovgps.daemon.socket_activation import listen_sockets
 
 # Adopts the inherited sockets, prints their names, serves until one client has come and gone.

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 from conftest import REPO_ROOT, require_program
+
 from markovgps.daemon.server import NMEA_FD_NAME
 
 UNITS = REPO_ROOT / "systemd"

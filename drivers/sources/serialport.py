@@ -14,6 +14,7 @@ import threading
 import time
 
 import serial
+
 from markovgps.core.errors import DeviceError, DeviceLostError
 
 from .base import ByteSource, Chunk

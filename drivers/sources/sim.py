@@ -24,6 +24,7 @@ import time
 from collections import OrderedDict
 
 import numpy as np
+
 from markovgps.core.design import AxisDesign, BankDesign, VelocityModel
 from markovgps.core.errors import DeviceError
 from markovgps.core.frames import LocalFrame

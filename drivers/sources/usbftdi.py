@@ -24,6 +24,7 @@ from typing import Any
 
 import usb.core
 import usb.util
+
 from markovgps.core.errors import DeviceError, DeviceLostError
 
 from . import ftdi
