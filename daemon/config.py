@@ -87,6 +87,7 @@ __all__ = [  # the API the daemon and the CLI use; the problem types are re-expo
     "RecordingConfig",
     "StateConfig",
     "add_config_arguments",
+    "add_config_file_argument",
     "add_override_arguments",
     "apply_overrides",
     "bank_design",
@@ -589,8 +590,8 @@ def add_override_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def add_config_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--config FILE`` and the overrides of :func:`add_override_arguments`."""
+def add_config_file_argument(parser: argparse.ArgumentParser) -> None:
+    """``--config FILE`` (default: :data:`SYSTEM_CONFIG_PATH` when it exists, else the defaults)."""
     parser.add_argument(
         "--config",
         metavar="FILE",
@@ -599,6 +600,11 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"configuration file (default: {SYSTEM_CONFIG_PATH} when it exists, "
         "else the built-in defaults)",
     )
+
+
+def add_config_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--config FILE`` and the overrides of :func:`add_override_arguments`."""
+    add_config_file_argument(parser)
     add_override_arguments(parser)
 
 

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, TextIO
 from markovgps.core.errors import MarkovGpsError
 from markovgps.drivers.sources.uri import DeviceUri, ReplaySettings, SimSettings, parse
 
-from .config import EX_CONFIG, SYSTEM_CONFIG_PATH, ConfigInvalidError, load_daemon_config
+from .config import EX_CONFIG, ConfigInvalidError, add_config_file_argument, load_daemon_config
 
 if TYPE_CHECKING:
     from .replay_session import ReplayRow
@@ -43,14 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "session", help="gpsd .log, plain capture, markovgps recording, or a device URI"
     )
-    parser.add_argument(
-        "--config",
-        metavar="FILE",
-        type=Path,
-        default=None,
-        help=f"configuration file (default: {SYSTEM_CONFIG_PATH} when it exists, "
-        "else the built-in defaults)",
-    )
+    add_config_file_argument(parser)
     parser.add_argument(
         "--smooth", action="store_true", help="add the RTS-smoothed fixes (fixed interval)"
     )

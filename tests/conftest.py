@@ -8,10 +8,14 @@ missing program is a failure.
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import os
 import shutil
 import socket
+import threading
 from pathlib import Path
+from typing import Self
 
 import pytest
 
@@ -71,6 +75,55 @@ class StepClock:
 
     def reset(self) -> None:
         pass
+
+
+class PublishingServer:
+    """A GpsdServer on loopback in a thread of its own, publishing every ``period_s``.
+
+    Subclasses bind their listeners in :meth:`start` (setting ``self.port``) and publish one
+    round in :meth:`publish`; the context manager starts and stops the thread.
+    """
+
+    period_s = 0.1
+
+    def __init__(self) -> None:
+        self.port = 0
+        self.published = 0
+        self._ready = threading.Event()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop: asyncio.Event | None = None
+        self._thread = threading.Thread(target=lambda: asyncio.run(self._main()), daemon=True)
+
+    def __enter__(self) -> Self:
+        self._thread.start()
+        assert self._ready.wait(10.0)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        assert self._loop is not None and self._stop is not None
+        self._loop.call_soon_threadsafe(self._stop.set)
+        self._thread.join(10.0)
+
+    async def start(self, server: object) -> None:
+        raise NotImplementedError
+
+    def publish(self, server: object) -> None:
+        raise NotImplementedError
+
+    async def _main(self) -> None:
+        from markovgps.daemon.server import GpsdServer
+
+        self._loop = asyncio.get_running_loop()
+        self._stop = asyncio.Event()
+        server = GpsdServer()
+        await self.start(server)
+        self._ready.set()
+        while not self._stop.is_set():
+            self.publish(server)
+            self.published += 1
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._stop.wait(), self.period_s)
+        await server.close()
 
 
 @pytest.fixture(scope="session")

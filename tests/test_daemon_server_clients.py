@@ -8,17 +8,15 @@ Each client must get our TPVs while the unknown MARKOVGPS class goes past it.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import importlib
 import json
 import subprocess
-import threading
 import time
 from collections.abc import Iterator
 from types import ModuleType
 
 import pytest
-from conftest import require, require_program
+from conftest import PublishingServer, require, require_program
 
 from markovgps.daemon import gpsd_json
 from markovgps.daemon.gpsd_json import FilterReport
@@ -31,46 +29,22 @@ LAT_DEG, LON_DEG = 45.123456789, 7.654321
 GGA = b"$GPGGA,131519.00,4507.40741,N,00739.25926,E,1,08,0.95,218.1,M,47.0,M,,*6E\r\n"
 
 
-class FeedingServer:
+class FeedingServer(PublishingServer):
     """A GpsdServer on 127.0.0.1 in a background thread, publishing a fix every 0.1 s."""
 
     def __init__(self, *, with_gst: bool = True) -> None:
+        super().__init__()
         self.with_gst = with_gst
-        self.port = 0
-        self.published = 0
-        self._ready = threading.Event()
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._stop: asyncio.Event | None = None
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._main()), daemon=True)
 
-    def __enter__(self) -> FeedingServer:
-        self._thread.start()
-        assert self._ready.wait(10.0)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        assert self._loop is not None and self._stop is not None
-        self._loop.call_soon_threadsafe(self._stop.set)
-        self._thread.join(10.0)
-
-    async def _main(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._stop = asyncio.Event()
-        server = GpsdServer()
+    async def start(self, server: GpsdServer) -> None:  # type: ignore[override]
         self.port = await server.listen_tcp("127.0.0.1", 0)
         server.device_changed(
             gpsd_json.device_object(DEVICE, driver="NMEA0183", activated_s=time.time(),
                                     native=0, bps=9600, parity="N", cycle_s=1.0),
             activated=True,
         )  # fmt: skip
-        self._ready.set()
-        while not self._stop.is_set():
-            self._publish(server)
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._stop.wait(), 0.1)
-        await server.close()
 
-    def _publish(self, server: GpsdServer) -> None:
+    def publish(self, server: GpsdServer) -> None:  # type: ignore[override]
         now = time.time()
         epoch = Epoch(device=DEVICE, time_s=now, mode=FixMode.FIX_3D, lat_deg=LAT_DEG,
                       lon_deg=LON_DEG, alt_hae_m=265.1, alt_msl_m=218.1, speed_mps=0.5,
@@ -88,7 +62,6 @@ class FeedingServer:
         sky = gpsd_json.sky_object(Sky(DEVICE, now, sats, epoch.dops))
         assert sky is not None
         server.publish_sky(sky)
-        self.published += 1
 
 
 @pytest.fixture

@@ -7,20 +7,17 @@ our 1-sigma figures.
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
 import json
 import os
 import shutil
 import socket
 import subprocess
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from conftest import free_port, require
+from conftest import PublishingServer, free_port, require
 
 from markovgps.daemon.gpsd_json import FixUncertainty
 from markovgps.daemon.nmea_out import fix_sentences
@@ -31,41 +28,20 @@ LAT_DEG, LON_DEG, ALT_MSL_M = -33.8567844, 151.2152967, 42.125
 UNCERTAINTY = FixUncertainty(sigma_e_m=0.7, sigma_n_m=1.2, sigma_u_m=2.5, cov_en_m2=0.1)
 
 
-class NmeaFeeder:
+class NmeaFeeder(PublishingServer):
     """Plain-NMEA listener in a background thread, publishing one fix every 0.2 s."""
 
-    def __init__(self) -> None:
-        self.port = 0
-        self._ready = threading.Event()
-        self._stop: asyncio.Event | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._main()), daemon=True)
+    period_s = 0.2
 
-    def __enter__(self) -> NmeaFeeder:
-        self._thread.start()
-        assert self._ready.wait(10.0)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        assert self._loop is not None and self._stop is not None
-        self._loop.call_soon_threadsafe(self._stop.set)
-        self._thread.join(10.0)
-
-    async def _main(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._stop = asyncio.Event()
-        server = GpsdServer()
+    async def start(self, server: GpsdServer) -> None:  # type: ignore[override]
         self.port = await server.listen_nmea_tcp("127.0.0.1", 0)
-        self._ready.set()
-        while not self._stop.is_set():
-            epoch = Epoch(device="smoothed", time_s=round(time.time(), 1), mode=FixMode.FIX_3D,
-                          lat_deg=LAT_DEG, lon_deg=LON_DEG, alt_msl_m=ALT_MSL_M, geoid_sep_m=22.0,
-                          speed_mps=0.0, track_deg=0.0, satellites_used=9,
-                          dops=Dops(hdop=0.8))  # fmt: skip
-            server.publish_smoothed_nmea(fix_sentences(epoch, UNCERTAINTY))
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._stop.wait(), 0.2)
-        await server.close()
+
+    def publish(self, server: GpsdServer) -> None:  # type: ignore[override]
+        epoch = Epoch(device="smoothed", time_s=round(time.time(), 1), mode=FixMode.FIX_3D,
+                      lat_deg=LAT_DEG, lon_deg=LON_DEG, alt_msl_m=ALT_MSL_M, geoid_sep_m=22.0,
+                      speed_mps=0.0, track_deg=0.0, satellites_used=9,
+                      dops=Dops(hdop=0.8))  # fmt: skip
+        server.publish_smoothed_nmea(fix_sentences(epoch, UNCERTAINTY))
 
 
 @pytest.fixture
