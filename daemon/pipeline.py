@@ -242,7 +242,8 @@ class Pipeline:
             server.publish_gst(
                 gpsd_json.gst_from_uncertainty(
                     smoothed.uncertainty, device=self.path, time_s=fix.time_s
-                )
+                ),
+                extension=True,
             )
         elif epoch.sigmas is not None:
             gst = gpsd_json.gst_object(epoch.sigmas, device=self.path, time_s=epoch.time_s)

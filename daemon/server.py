@@ -502,10 +502,12 @@ class GpsdServer:
         self._last_tpv[self._cache_key(tpv)] = tpv
         self._to_json_watchers(tpv)
 
-    def publish_gst(self, gst: _Report) -> None:
-        """Cache and send a GST."""
+    def publish_gst(self, gst: _Report, *, extension: bool = False) -> None:
+        """Cache and send a GST. ``extension=True`` marks one gpsd would not send (the
+        filter's own figures, not the receiver's): clients that switched the extension off
+        (``?WATCH={"markovgps":false}``, a plain gpsd stream) do not get it."""
         self._last_gst[self._cache_key(gst)] = gst
-        self._to_json_watchers(gst)
+        self._to_json_watchers(gst, extension=extension)
 
     def publish_sky(self, sky: _Report) -> None:
         """Cache and send a SKY."""

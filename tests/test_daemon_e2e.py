@@ -20,7 +20,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from conftest import free_port, require_program
+from conftest import free_port, require, require_program
 
 from markovgps.drivers.sources.sim import SimSource
 from markovgps.drivers.sources.uri import SimSettings
@@ -264,4 +264,58 @@ def test_replayed_log_date_header_reaches_the_daemons_decoder(
         times = [str(x["time"]) for x in objs if x.get("class") == "TPV" and "time" in x]
         assert all(t.startswith("2006-11-2") for t in times), times[:3]
         client.close()
+        _stop(proc)
+
+
+def test_real_gpsd_clients_get_the_daemons_smoothed_fixes(
+    tmp_path: Path, gpsd_testdata: Path
+) -> None:
+    """Python's gps (Debian's python3-gps), gpsdclient and gpsd-client-async against the
+    whole daemon. A receiver log without GST, since gpsd-client-async 2.0 rejects any class
+    it does not model (GST included); with ?WATCH={"markovgps":false} it gets a plain gpsd
+    stream: no MARKOVGPS objects and no GST of the filter's own."""
+    import asyncio
+
+    from test_daemon_server_clients import _GPS_MODULE_CLIENT, _import
+
+    log = gpsd_testdata / "nmea" / "bu353s4.log"
+    assert b"GST" not in log.read_bytes()
+    port = free_port()
+    with daemon(_config(tmp_path, port, f"replay:{log}?speed=20&loop=forever")) as proc:
+        Client(port).until(lambda o: len(_tpvs(o)) >= 1, timeout_s=30.0)
+        python3 = require_program("/usr/bin/python3")
+        res = subprocess.run(
+            [python3, "-c", _GPS_MODULE_CLIENT, str(port)],
+            capture_output=True, text=True, timeout=60, check=False,
+        )  # fmt: skip
+        require(res.returncode == 0 or "No module named" not in res.stderr, "python3-gps")
+        assert res.returncode == 0, res.stderr
+        out = json.loads(res.stdout)
+        assert all(mode >= 2 for mode, _, _ in out["fixes"]) and "MARKOVGPS" in out["classes"]
+
+        gpsdclient = _import("gpsdclient")
+        with gpsdclient.GPSDClient(host="127.0.0.1", port=port, timeout=10) as client:
+            tpvs = []
+            for report in client.dict_stream(convert_datetime=True):
+                if report["class"] == "TPV" and report.get("mode", 0) >= 2:
+                    tpvs.append(report)
+                if len(tpvs) == 3:
+                    break
+        assert all(t["status"] == 8 and "eph" in t for t in tpvs)
+
+        agpsd = _import("gpsd_client_async")
+        messages = _import("gpsd_client_async.messages")
+
+        async def read() -> list[object]:
+            watch = messages.Watch(markovgps=False)
+            async with agpsd.GpsdClient("127.0.0.1", port, watch_config=watch) as client:
+                fixes: list[object] = []
+                async for report in client:
+                    if isinstance(report, messages.TPV) and report.mode >= 2:
+                        fixes.append(report)
+                    if len(fixes) == 3:
+                        break
+                return fixes
+
+        assert len(asyncio.run(asyncio.wait_for(read(), 30.0))) == 3
         _stop(proc)
