@@ -13,7 +13,11 @@ states, 6 measurement rows); the data are a simulated session, so the gate
 * ``fixed_rate_us_per_epoch`` / ``speedup_vs_filterpy_fixed_rate``: our online
   step once dt and R repeat and P has converged (the steady-state step);
 * ``batch_epochs_per_s``: filtering a 24 h, 1 Hz session in one call
-  (:func:`markovgps.core.batch.filter_session`), gains included.
+  (:func:`markovgps.core.batch.filter_session`), gains included;
+* ``adaptive_cost_vs_general_3h``: the self-calibrating filter
+  (:class:`markovgps.core.adaptive.AdaptiveFilter`, from a wrong guess) against the plain
+  step on the same 3 h session, general path, refits and the first 20 minutes'
+  re-filtering included (target: at most 2).
 
 Each figure is the median over ``--rounds`` rounds, peers interleaved, so that
 the machine's load affects both sides alike.
@@ -28,9 +32,12 @@ import time
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from markovgps.core.adaptive import AdaptiveConfig, AdaptiveFilter
 from markovgps.core.batch import filter_session
 from markovgps.core.comparison import SCENARIOS
+from markovgps.core.design import AxisDesign, BankDesign
 from markovgps.core.kalman import KalmanBank
+from markovgps.core.models import ErrorModel
 from markovgps.core.simulation import simulate, truth_prior_covariance
 
 GATE = 0.9999
@@ -75,6 +82,20 @@ def time_general(z: np.ndarray, r: np.ndarray) -> float:
     return (time.perf_counter() - t0) / z.shape[0]
 
 
+def time_adaptive(z: np.ndarray, r: np.ndarray) -> float:
+    """Seconds per epoch of AdaptiveFilter.step on the general path, from a wrong guess."""
+    truth = SCENARIOS["quasi-static"].truth
+    guess = BankDesign(
+        tuple(AxisDesign(a.vehicle, ErrorModel(0.005, 100.0)) for a in truth.axes), truth.velocity
+    )
+    af = AdaptiveFilter(guess, AdaptiveConfig(first_fit_s=300.0), gate_probability=GATE)
+    dts = [3.0 if k % 200 == 199 else 1.0 for k in range(z.shape[0])]
+    t0 = time.perf_counter()
+    for k in range(z.shape[0]):
+        af.step(dts[k], z[k], r[k])
+    return (time.perf_counter() - t0) / z.shape[0]
+
+
 def time_fixed(bank: KalmanBank, z: np.ndarray, r: np.ndarray) -> float:
     """Seconds per epoch of KalmanBank.step in its steady state (dt and R repeat)."""
     t0 = time.perf_counter()
@@ -104,12 +125,21 @@ def main() -> None:
         raise SystemExit("the filter did not reach its steady state during the warm-up")
 
     fp, gen, fix = [], [], []
+    ada: list[float] = []
     for i in range(args.rounds):
         chunk = z_all[warm + i * args.epochs : warm + (i + 1) * args.epochs]
         fp.append(time_filterpy(chunk, r_var))
         gen.append(time_general(chunk, r_var))
         fix.append(time_fixed(steady, chunk, sc.white_var))
     t_fp, t_gen, t_fix = (statistics.median(v) for v in (fp, gen, fix))
+
+    # self-calibration over a 3 h session (refits and the early re-filtering included),
+    # against the plain filter on the same epochs
+    hours3 = z_all[:10_800]
+    r3 = np.resize(r_var, (hours3.shape[0], r_var.shape[1]))
+    for _ in range(3):
+        ada.append(time_adaptive(hours3, r3) / time_general(hours3, r3))
+    adaptive_ratio = statistics.median(ada)
 
     day = _session(86_400, seed=11)
     batch = []
@@ -125,6 +155,7 @@ def main() -> None:
     print(f"fixed_rate_us_per_epoch: {t_fix * 1e6:.2f}")
     print(f"speedup_vs_filterpy_general: {t_fp / t_gen:.2f}")
     print(f"speedup_vs_filterpy_fixed_rate: {t_fp / t_fix:.1f}")
+    print(f"adaptive_cost_vs_general_3h: {adaptive_ratio:.2f}")
     print(f"batch_seconds_24h: {t_batch:.3f}")
     print(f"batch_epochs_per_s: {day.shape[0] / t_batch:,.0f}")
 
