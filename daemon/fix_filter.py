@@ -237,7 +237,7 @@ class FixFilter:
         if not 0.0 < age <= max_age_s or x.shape != (N,) or P.shape != (N, N):
             return
         frame = LocalFrame(ref[0], ref[1], ref[2])
-        e, n, _ = frame.to_enu(epoch.lat_deg, epoch.lon_deg, height)
+        e, n, _ = frame.enu_of(epoch.lat_deg, epoch.lon_deg, height)
         i = self.design.position_index
         if math.hypot(float(e) - x[i[0]], float(n) - x[i[1]]) > max_distance_m:
             return
@@ -281,7 +281,7 @@ class FixFilter:
             self._apply_restore(epoch, height or 0.0)
         if self.frame is None:
             self.frame = LocalFrame(epoch.lat_deg, epoch.lon_deg, height or 0.0)
-        e, n, u = self.frame.to_enu(epoch.lat_deg, epoch.lon_deg, height or 0.0)
+        e, n, u = self.frame.enu_of(epoch.lat_deg, epoch.lon_deg, height or 0.0)
         ve, vn, vu = _velocity_enu(epoch)
         vertical = epoch.mode >= FixMode.FIX_3D and height is not None
         z = np.array(
@@ -347,8 +347,8 @@ class FixFilter:
         pos = self.bank.position_m
         if float(np.hypot(pos[0], pos[1])) <= self.settings.reanchor_distance_m:
             return
-        lat, lon, alt = self.frame.to_geodetic(pos[0], pos[1], pos[2])
-        self.frame = LocalFrame(float(lat), float(lon), float(alt))
+        lat, lon, alt = self.frame.geodetic_of(float(pos[0]), float(pos[1]), float(pos[2]))
+        self.frame = LocalFrame(lat, lon, alt)
         self.bank.shift_position(-pos)
         self.counters.reanchors += 1
 
@@ -364,7 +364,7 @@ class FixFilter:
         P = bank.P
         pos = [x[a * n] for a in range(3)]
         vel = (float(x[1]), float(x[n + 1]), float(x[2 * n + 1]))
-        lat, lon, alt = self.frame.to_geodetic(pos[0], pos[1], pos[2])
+        lat, lon, alt = self.frame.geodetic_of(float(pos[0]), float(pos[1]), float(pos[2]))
         vertical = epoch.mode >= FixMode.FIX_3D
         alt_hae = float(alt)
         geoid = epoch.geoid_sep_m

@@ -84,3 +84,19 @@ def test_enu_axes_point_east_north_up() -> None:
     assert abs(float(u) - 10.0) < 1e-9 and abs(float(e)) < 1e-9
     r = frame.rotation
     assert np.allclose(r @ r.T, np.eye(3), atol=1e-15)
+
+
+@settings(max_examples=200, derandomize=True, deadline=None)
+@given(lat, lon, st.floats(-500.0, 9000.0), st.floats(-5e4, 5e4), st.floats(-5e4, 5e4))
+def test_scalar_path_equals_the_array_path(
+    la: float, lo: float, h: float, e: float, n: float
+) -> None:
+    frame = LocalFrame(la, lo, h)
+    lat2, lon2, h2 = frame.to_geodetic(e, n, 3.0)
+    assert np.allclose(frame.geodetic_of(e, n, 3.0), (lat2, lon2, h2), rtol=0, atol=1e-9)
+    assert np.allclose(frame.enu_of(float(lat2), float(lon2), float(h2)), (e, n, 3.0), atol=1e-6)
+    assert np.allclose(
+        frame.enu_of(float(lat2), float(lon2), float(h2)),
+        [float(v) for v in frame.to_enu(lat2, lon2, h2)],
+        atol=1e-9,
+    )
