@@ -10,7 +10,9 @@ as a *relative* scale of the configured white variances:
     r_pos(axis) = sigma_p(axis)^2 * clip((gst(axis) / gst_ref(axis))^2, lo, hi)
 
 with ``gst_ref`` a slow running reference of the receiver's own figures (the
-exponential average of log GST over ``reference_time_s``, about ten minutes).
+exponential average of log GST over ``reference_time_s``, about ten minutes), the ratio
+rounded to quarter octaves (steps of 19 %, with hysteresis) so that a steady receiver gives
+the same R every epoch and the filter's steady-state path applies.
 A receiver whose GST is steady gets the configured R; a GST spike to three
 times its usual level makes that epoch's position count 1/9 as much. The
 clip bounds keep one absurd figure from disabling or dominating the filter.
@@ -26,6 +28,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ModelError
+
+#: A new R level only when the GST ratio is this many quarter octaves from the current one.
+_HYSTERESIS_QUARTERS = 1.0
 
 FloatArray = NDArray[np.float64]
 
@@ -45,6 +50,8 @@ class GstScaler:
     lo: float = 0.25
     hi: float = 16.0
     _log_ref: list[float] | None = field(default=None, init=False, repr=False)
+    _level: list[int] = field(default_factory=list, init=False, repr=False)
+    _count: list[int] = field(default_factory=list, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if len(self.sigma_p_m) != len(self.sigma_v_mps):
@@ -67,7 +74,9 @@ class GstScaler:
             return r
         if self._log_ref is None:
             self._log_ref = [math.nan] * len(self.sigma_p_m)
-        w = min(1.0, max(dt_s, 0.0) / self.reference_time_s)
+            self._level = [0] * len(self.sigma_p_m)
+            self._count = [1] * len(self.sigma_p_m)
+        w_slow = min(1.0, max(dt_s, 0.0) / self.reference_time_s)
         for a, s in enumerate(gst_sigma_m):
             if s is None or not s > 0.0 or not math.isfinite(s):
                 continue
@@ -76,7 +85,14 @@ class GstScaler:
             if math.isnan(ref):
                 self._log_ref[a] = ls
                 continue  # the first figure defines the reference: scale 1
-            scale = math.exp(2.0 * (ls - ref))
-            r[2 * a] *= min(self.hi, max(self.lo, scale))
+            # in quarter octaves, with hysteresis: while the receiver's level holds, R
+            # repeats exactly, so the filter's steady-state step (and its cache) can serve
+            quarters = 8.0 * (ls - ref) / math.log(2.0)
+            if abs(quarters - self._level[a]) > _HYSTERESIS_QUARTERS:
+                self._level[a] = round(quarters)
+            r[2 * a] *= min(self.hi, max(self.lo, 2.0 ** (self._level[a] / 4.0)))
+            # a running mean over the first figures, the slow average after them
+            self._count[a] += 1
+            w = max(w_slow, 1.0 / self._count[a])
             self._log_ref[a] = ref + w * (ls - ref)
         return r

@@ -84,6 +84,18 @@ def test_gst_scales_white_variance_relative_to_its_own_level() -> None:
     assert np.array_equal(scaler.variances(None, 1.0), nominal)
     assert np.allclose(scaler.variances((1.5, 1.5, 2.5), 1.0), nominal)  # defines the reference
     r = scaler.variances((4.5, 1.5, 2.5), 1.0)  # east GST three times its usual level
-    assert abs(r[0] / nominal[0] - 9.0) < 0.2 and np.allclose(r[1:], nominal[1:])
+    assert 9.0 / 1.1 < r[0] / nominal[0] < 9.0 * 1.1  # quarter-octave steps
+    assert np.allclose(r[1:], nominal[1:])
     r = scaler.variances((1000.0, 1.5, None), 1.0)  # absurd: clipped
     assert r[0] == nominal[0] * 16.0 and r[4] == nominal[4]
+
+
+def test_steady_gst_gives_a_repeating_r() -> None:
+    """Small wobbles of the receiver's GST leave R bit-for-bit the same (steady path)."""
+    scaler = GstScaler((2.0, 2.0, 3.0), (0.1, 0.1, 0.2))
+    rng = np.random.default_rng(3)
+    rs = [
+        scaler.variances(tuple(1.5 * (1.0 + 0.02 * rng.standard_normal()) for _ in range(3)), 1.0)
+        for _ in range(200)
+    ]
+    assert len({r.tobytes() for r in rs[1:]}) == 1
