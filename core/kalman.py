@@ -159,16 +159,16 @@ class StepReport(NamedTuple):
 class _Steady:
     """The cached steady-state step for one (dt, R), all rows measured.
 
-    With v = [x; z], ``big`` @ v = [(I - K H) Phi x + K z; L^-1 (z - H Phi x)],
-    L the Cholesky factor of S: one product gives the new state and the
-    whitened innovation, whose square norm is the NIS.
+    ``bx`` @ x + ``bz`` @ z = [(I - K H) Phi x + K z; L^-1 (z - H Phi x)], L the
+    Cholesky factor of S: two products give the new state and the whitened
+    innovation, whose square norm is the NIS.
     """
 
     dt_s: float
     r_bytes: bytes
-    big: FloatArray
+    bx: FloatArray
+    bz: FloatArray
     chol: FloatArray
-    v: FloatArray
     P: FloatArray
     threshold: float
 
@@ -251,7 +251,7 @@ class KalmanBank:
     def _leave_steady(self) -> None:
         st = self._steady
         if st is not None:
-            self.x = st.v[: self.design.n_states].copy()
+            self.x = np.array(self.x)
             self.P = st.P.copy()
             self._steady = None
 
@@ -287,15 +287,13 @@ class KalmanBank:
         """
         st = self._steady
         if st is not None and dt_s == st.dt_s and r.tobytes() == st.r_bytes:
-            v = st.v
-            N = self.design.n_states
-            v[N:] = z
-            out = _dgemv(1.0, st.big, v)
+            out = _dgemv(1.0, st.bx, self.x, beta=1.0, y=_dgemv(1.0, st.bz, z), overwrite_y=1)
+            N = self._N
             g = out[N:]
             nis = float(_ddot(g, g))
             if nis <= st.threshold:
                 self.epochs += 1
-                v[:N] = out[:N]
+                self.x = out[:N]  # a view of this step's product: nothing is copied
                 return StepReport(nis, self._m, True, False, g, st.chol)
             # NaN (a row is absent) or a gate rejection: take the general path
             self._leave_steady()
@@ -402,12 +400,12 @@ class KalmanBank:
         big[:N, N:] = K
         big[N:, :N] = -np.dot(l_inv, C)
         big[N:, N:] = l_inv
-        v = np.empty(N + m)
-        v[:N] = x
         self.P = P
-        self._steady = _Steady(dt_s, r.tobytes(), big, chol, v, P, self._threshold(m))
+        self._steady = _Steady(
+            dt_s, r.tobytes(), big[:, :N], big[:, N:], chol, P, self._threshold(m)
+        )
         self._last_key = None
-        self.x = v[:N]  # a view: the steady path updates it in place
+        self.x = np.array(x)
 
     # -- read-outs ------------------------------------------------------------
     @property
