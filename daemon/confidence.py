@@ -230,8 +230,8 @@ def circle_radius_m(
     var_a, var_b = max(var_major_m2, var_minor_m2), min(var_major_m2, var_minor_m2)
     if var_a == 0.0:
         return 0.0
-    shape = chebyshev.chebval(2.0 * var_b / var_a - 1.0, _circle_shape_coefficients())
-    return math.sqrt(var_a) * float(shape)
+    shape = _clenshaw(2.0 * var_b / var_a - 1.0, _circle_coefficient_list())
+    return math.sqrt(var_a) * shape
 
 
 def sphere_radius_m(variances_m2: Sequence[float], probability: float = PROBABILITY_95) -> float:
@@ -250,5 +250,32 @@ def sphere_radius_m(variances_m2: Sequence[float], probability: float = PROBABIL
         return 0.0
     u = var_b / var_a
     v = var_c / var_b if var_b > 0.0 else 0.0
-    shape = chebyshev.chebval2d(2.0 * u - 1.0, 2.0 * v - 1.0, _sphere_shape_coefficients())
-    return math.sqrt(var_a) * float(shape)
+    x, y = 2.0 * u - 1.0, 2.0 * v - 1.0
+    # sum_ij c_ij T_i(x) T_j(y): a Clenshaw sum in y per row, then one in x
+    rows = [_clenshaw(y, row) for row in _sphere_coefficient_lists()]
+    return math.sqrt(var_a) * _clenshaw(x, rows)
+
+
+def _clenshaw(x: float, coefficients: Sequence[float]) -> float:
+    """sum_k c_k T_k(x) by Clenshaw's recurrence, in plain floats (numpy's chebval costs
+    more in call overhead than the whole sum at this size)."""
+    b1 = b2 = 0.0
+    for c in reversed(coefficients[1:]):
+        b1, b2 = 2.0 * x * b1 - b2 + c, b1
+    return x * b1 - b2 + coefficients[0]
+
+
+@functools.cache
+def _circle_coefficient_list() -> tuple[float, ...]:
+    return tuple(float(c) for c in _circle_shape_coefficients())
+
+
+@functools.cache
+def _sphere_coefficient_lists() -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(c) for c in row) for row in _sphere_shape_coefficients())
+
+
+def warm_up() -> None:
+    """Build the interpolation tables now (about 0.1 s) rather than at the first fix."""
+    _circle_coefficient_list()
+    _sphere_coefficient_lists()

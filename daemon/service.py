@@ -39,7 +39,7 @@ from markovgps.drivers.recording import Recorder, RecordingTee
 from markovgps.drivers.sources import open_source
 from markovgps.drivers.sources.base import ByteSource, EpochSource
 
-from . import sdnotify
+from . import confidence, sdnotify
 from .config import (
     Config,
     Overrides,
@@ -257,6 +257,7 @@ class Service:
         described = await self._start_listeners()
         log.info("listening on %s", ", ".join(described))
         self._restore_state()
+        confidence.warm_up()  # the TPV's 95 % radii: their tables, before the first fix
         self._start_pipeline()
         assert self.pipeline is not None
         sdnotify.ready(f"serving {self.pipeline.path} on {', '.join(described)}")
