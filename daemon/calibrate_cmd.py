@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import argparse
 import csv
-import importlib
 import json
 import logging
 import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from markovgps.core.errors import MarkovGpsError, ProtocolError
 
@@ -29,7 +28,6 @@ log = logging.getLogger(__name__)
 
 Fix = tuple[float, float, float, float]  # time_s, lat_deg, lon_deg, alt_m
 CSV_COLUMNS = ("time_s", "lat_deg", "lon_deg", "alt_m")
-READ_CHUNK_BYTES = 1 << 16
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -165,21 +163,15 @@ def _read_device(uri: str, duration_s: float | None) -> list[Fix]:
     return [f for f in map(_fix_of, reports) if f is not None]
 
 
-def _decode_log(path: Path, decoder_module: Any) -> list[Fix]:
+def _decode_file(path: Path) -> list[Fix]:
     """Fixes of a receiver log or one of our recordings, through the stream decoder."""
-    decoder = decoder_module.StreamDecoder(str(path))
+    from markovgps.drivers.decoder import StreamDecoder, read_session_file
+
+    date_hint, chunks = read_session_file(path)
+    decoder = StreamDecoder(str(path), date_hint)
     reports: list[object] = []
-    with path.open("rb") as handle:
-        head = handle.read(64)
-    recording = importlib.import_module("markovgps.drivers.recording")
-    if recording.looks_like_recording(head):
-        _, chunks = recording.read_recording(path)
-        for chunk in chunks:
-            reports.extend(decoder.feed(chunk.data, chunk.rx_time_s))
-    else:
-        with path.open("rb") as handle:
-            while block := handle.read(READ_CHUNK_BYTES):
-                reports.extend(decoder.feed(block))
+    for data, rx_time_s in chunks:
+        reports.extend(decoder.feed(data, rx_time_s))
     reports.extend(decoder.flush())
     fixes: list[Fix] = []
     undated = 0
@@ -206,13 +198,9 @@ def load_fixes(session: str, duration_s: float | None = None) -> Sequence[Fix]:
         if ":" in session:  # a device URI: serial:, usb:, tcp://, gpsd://, replay:, sim:
             return _read_device(session, duration_s)
         raise ProtocolError(f"{session}: not a file (and not a device URI)")
-    try:
-        decoder_module = importlib.import_module("markovgps.drivers.decoder")
-    except ImportError:
-        decoder_module = None
-    if path.suffix.lower() == ".csv" or decoder_module is None:
+    if path.suffix.lower() == ".csv":
         return _read_csv(path)
-    return _decode_log(path, decoder_module)
+    return _decode_file(path)
 
 
 def _pair(values: tuple[float, float]) -> list[float]:

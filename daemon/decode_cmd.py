@@ -17,15 +17,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Iterator
 from datetime import date
 from pathlib import Path
 from typing import TextIO
 
-from markovgps.drivers.decoder import StreamDecoder
+from markovgps.drivers.decoder import StreamDecoder, read_session_file
 from markovgps.drivers.epoch import Epoch
-from markovgps.drivers.gpsd_log import parse_gpsd_log
-from markovgps.drivers.recording import looks_like_recording, read_recording
 
 from . import gpsd_json
 
@@ -46,19 +43,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def read_chunks(path: Path) -> tuple[date | None, Iterator[tuple[bytes, float | None]]]:
-    """The date hint and the (bytes, receive time) chunks of a recorded file.
-
-    The one place that knows file formats; a live source would yield the same pairs.
-    """
-    data = path.read_bytes()
-    if looks_like_recording(data[:32]):
-        _, chunks = read_recording(path)
-        return None, iter([(chunk.data, chunk.rx_time_s) for chunk in chunks])
-    log = parse_gpsd_log(data)
-    return log.date_hint, iter([(log.body, None)])
-
-
 def tpv_as_received(epoch: Epoch) -> dict[str, object]:
     """gpsd's TPV for ``epoch`` without the members gpsd derives itself."""
     tpv = gpsd_json.tpv_object(epoch)
@@ -76,7 +60,7 @@ def tpv_as_received(epoch: Epoch) -> dict[str, object]:
 def run(args: argparse.Namespace) -> int:
     path: Path = args.file
     try:
-        date_hint, chunks = read_chunks(path)
+        date_hint, chunks = read_session_file(path)
     except OSError as exc:
         print(f"markovgps decode: {path}: {exc.strerror or exc}", file=sys.stderr)
         return 2

@@ -21,10 +21,12 @@ stream, or a receiver that went quiet). ``on_frame``, when set, is called with e
 from __future__ import annotations
 
 import logging
+import os
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from datetime import date
+from pathlib import Path
 
 from markovgps.core.errors import ProtocolError
 
@@ -32,12 +34,13 @@ from .assembler import NmeaAssembler, cycle_key
 from .dcol import DcolDecoder
 from .epoch import Discards
 from .framing import Frame, Framer
+from .gpsd_log import parse_date_comment, parse_gpsd_log
 from .nmea import parse_sentence, sentence_address
+from .recording import looks_like_recording, read_recording
 from .tsip import TsipDecoder
 
 log = logging.getLogger(__name__)
 
-DATE_COMMENT_PREFIX = b" Date: "
 MAX_CACHED_KEYS = 256
 
 
@@ -64,17 +67,6 @@ class DecoderCounters:
     late_sentences: int = 0  # sentences/packets for an epoch already emitted
     link_events: int = 0
     frames: dict[str, int] = field(default_factory=dict)
-
-
-def parse_date_comment(payload: bytes) -> date | None:
-    """The date of a ``# Date: yyyy-mm-dd`` comment payload (text after ``#``), else None."""
-    if not payload.startswith(DATE_COMMENT_PREFIX):
-        return None
-    text = payload[len(DATE_COMMENT_PREFIX) :].strip()[:10].decode("ascii", "replace")
-    try:
-        return date.fromisoformat(text)
-    except ValueError:
-        return None
 
 
 class StreamDecoder:
@@ -190,3 +182,20 @@ class StreamDecoder:
                 kind = LINK_NAMES[frame.raw[0]]
                 reports.append(LinkEvent(self.device, kind, frame.rx_time_s))
         return reports
+
+
+def read_session_file(
+    path: str | os.PathLike[str],
+) -> tuple[date | None, Iterator[tuple[bytes, float | None]]]:
+    """The date hint and the (bytes, receive time) chunks of a recorded session file.
+
+    One of our recordings (chunks with their receive times), a gpsd ``.log`` (its ``#``
+    header read for ``# Date:``, the body as one chunk) or a plain capture; the chunks go
+    to :meth:`StreamDecoder.feed` as a live source's would.
+    """
+    data = Path(path).read_bytes()
+    if looks_like_recording(data[:32]):
+        _, chunks = read_recording(path)
+        return None, iter([(chunk.data, chunk.rx_time_s) for chunk in chunks])
+    log = parse_gpsd_log(data)
+    return log.date_hint, iter([(log.body, None)])

@@ -21,7 +21,18 @@ from dataclasses import dataclass
 from datetime import date
 from pathlib import Path
 
-from .decoder import parse_date_comment
+DATE_COMMENT_PREFIX = b" Date: "
+
+
+def parse_date_comment(payload: bytes) -> date | None:
+    """The date of a ``# Date: yyyy-mm-dd`` comment payload (text after ``#``), else None."""
+    if not payload.startswith(DATE_COMMENT_PREFIX):
+        return None
+    text = payload[len(DATE_COMMENT_PREFIX) :].strip()[:10].decode("ascii", "replace")
+    try:
+        return date.fromisoformat(text)
+    except ValueError:
+        return None
 
 
 @dataclass(frozen=True, slots=True)
