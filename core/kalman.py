@@ -53,49 +53,12 @@ _ABSENT_VAR = 1.0
 _SYMMETRISE_EVERY = 16
 
 
-def predict(
-    phi: FloatArray, q: FloatArray, x: FloatArray, P: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Time update: (Phi x, Phi P Phi^T + Q)."""
-    return phi @ x, phi @ P @ phi.T + q
-
-
-def update(
-    x_pred: FloatArray,
-    P_pred: FloatArray,
-    H: FloatArray,
-    z: FloatArray,
-    r: FloatArray,
-    active: BoolArray,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float]:
-    """Measurement update in Joseph form.
-
-    ``z`` (m,) measurement, ``r`` (m,) white-noise variances, ``active`` (m,)
-    which rows were measured. Returns (x, P, K, innovation, nis); the
-    innovation is zero on absent rows and ``nis`` = y^T S^-1 y over the active
-    rows.
-    """
-    Hm = H * active[:, None]
-    rm = np.where(active, r, _ABSENT_VAR)
-    y = np.where(active, z - Hm @ x_pred, 0.0)
-    PHt = P_pred @ Hm.T
-    S = Hm @ PHt
-    S[np.diag_indices_from(S)] += rm
-    sol = np.linalg.solve(S, np.column_stack((PHt.T, y)))
-    K = sol[:, :-1].T
-    nis = float(y @ sol[:, -1])
-    x = x_pred + K @ y
-    ikh = np.eye(P_pred.shape[0]) - K @ Hm
-    P = ikh @ P_pred @ ikh.T + (K * rm) @ K.T
-    return x, 0.5 * (P + P.T), K, y, nis
-
-
 def covariance_step(
     phi: FloatArray, q: FloatArray, P: FloatArray, H: FloatArray, r: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """One step of the covariance recursion alone: (K, P_pred, P_filt).
 
-    The Riccati part of :func:`predict` + :func:`update` (Joseph form), for gain
+    The Riccati part of :meth:`KalmanBank.step` (Joseph form), for gain
     schedules and the batch path; ``H`` with zero rows for absent measurements
     and their placeholder variances in ``r``. Direct BLAS calls, as in
     :meth:`KalmanBank.step`: at this size a call's overhead is the cost.

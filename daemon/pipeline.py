@@ -28,7 +28,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from markovgps.core.adaptive import LearnedModel
@@ -63,7 +63,6 @@ class PipelineCounters:
     errors: int = 0
     source_losses: int = 0
     last_epoch_mono_s: float | None = None
-    extra: dict[str, int] = field(default_factory=dict)
 
 
 def learned_object(learned: LearnedModel) -> dict[str, object]:
