@@ -27,7 +27,11 @@ Policies (each counted in :class:`FilterCounters`):
   error state restarts; after twice as many the whole filter restarts from the
   next fix. A stuck filter therefore recovers instead of locking out.
 * **Gaps**: any dt is exact; a gap longer than ``outage_limit_s`` restarts
-  the filter (the bank does this).
+  the filter (the bank does this). **Time running backwards**: an epoch no
+  later than the last one is stale (a repeat, or out of order) and passes raw
+  (``out_of_order``); a step back of more than ``outage_limit_s`` is a reset of
+  the receiver's clock (or a replay starting its next pass), and the filter
+  restarts from that epoch (``clock_resets``), as after an outage.
 * **R**: the configured white variances, scaled per epoch by the receiver's
   GST figures relative to their own running level (core/measurement.py).
 * **Self-calibration** (``filter.error.source = "adaptive"``): the error models
@@ -99,6 +103,7 @@ class FilterCounters:
     streak_resets: int = 0
     reanchors: int = 0
     out_of_order: int = 0
+    clock_resets: int = 0
     restored: bool = False
 
 
@@ -257,8 +262,12 @@ class FixFilter:
         if epoch.time_s is None:
             return self._raw(epoch)
         if self.last_time_s is not None and epoch.time_s <= self.last_time_s:
-            c.out_of_order += 1
-            return self._raw(epoch)
+            if self.last_time_s - epoch.time_s <= self.settings.outage_limit_s:
+                c.out_of_order += 1
+                return self._raw(epoch)
+            c.clock_resets += 1
+            self._restart(epoch)
+            self.last_time_s = None
         height = _height_m(epoch)
         if not epoch.has_position:
             if self.last_time_s is not None and self.bank.started:

@@ -111,6 +111,18 @@ def test_out_of_order_and_timeless_epochs_pass_raw() -> None:
     assert ff.counters.out_of_order == 2
 
 
+def test_a_clock_that_steps_back_beyond_the_outage_limit_restarts_the_filter() -> None:
+    # a receiver whose clock was reset, or a replay starting its next pass: every later
+    # epoch is "older" than the last one; it must not pass raw forever
+    ff = _filter(outage_limit_s=30.0)
+    for k in range(100):
+        ff.process(_epoch(1000.0 + k))
+    assert not ff.process(_epoch(1099.0 - 30.0)).filtered  # within the limit: stale, raw
+    again = [ff.process(_epoch(500.0 + k)) for k in range(20)]
+    assert all(out.filtered for out in again)
+    assert ff.counters.clock_resets == 1 and ff.counters.out_of_order == 1
+
+
 def test_gate_streak_recovers_instead_of_locking_out() -> None:
     ff = _filter(gate_probability=0.9999, reject_streak_reset=5)
     for k in range(300):

@@ -92,9 +92,9 @@ def real_gpsd(tmp_path: Path) -> Iterator[tuple[int, int]]:
     port = free_port()
     env = dict(os.environ, GPSD_SHM_KEY=hex(0x47700000 + port))
     proc = subprocess.Popen(
-        [gpsd, "-N", "-n", "-b", "-S", str(port), "-F", str(tmp_path / "gpsd.sock"),
+        [gpsd, "-N", "-n", "-b", "-D", "2", "-S", str(port), "-F", str(tmp_path / "gpsd.sock"),
          os.ttyname(slave)],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        env=env, stdout=subprocess.DEVNULL, stderr=(tmp_path / "gpsd.err").open("wb"),
     )  # fmt: skip
     try:
         end_s = time.monotonic() + DEADLINE_S
@@ -181,4 +181,9 @@ def test_epochs_from_a_real_gpsd(tmp_path: Path, gpsd_testdata: Path) -> None:
         assert epoch.lat_deg == pytest.approx(tpv["lat"], abs=1e-9)
         assert epoch.lon_deg == pytest.approx(tpv["lon"], abs=1e-9)
         assert epoch.alt_hae_m == pytest.approx(tpv["altHAE"], abs=1e-3)
-    assert matched >= 0.9 * len(expected)
+    stamps = [time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(e.time_s or 0)) for e in timed]
+    gpsd_err = (tmp_path / "gpsd.err").read_text(errors="replace")[-2000:]
+    assert matched >= 0.9 * len(expected), (
+        f"{len(epochs)} epochs ({len(timed)} timed: {stamps[:3]} .. {stamps[-3:]}), "
+        f"expected {min(expected)} .. {max(expected)}; gpsd said: {gpsd_err}"
+    )
