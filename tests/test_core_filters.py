@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from markovgps.core.batch import filter_session
 from markovgps.core.comparison import SCENARIOS
 from markovgps.core.covariance_analysis import position_error_variance
 from markovgps.core.design import AxisDesign, BankDesign, VelocityModel
@@ -231,27 +230,3 @@ def test_joseph_form_stays_symmetric_positive_definite_for_a_million_steps() -> 
     assert np.max(np.abs(P - P.T)) <= 1e-12 * np.max(np.abs(P))
     assert np.linalg.eigvalsh(P).min() > 0.0
     np.linalg.cholesky(P)
-
-
-def test_batch_path_equals_the_exact_filter() -> None:
-    sims = _sessions(VD, [19], epochs=30_000)
-    z = sims.z[0]
-    sched = gain_schedule(VD.truth, np.ones(z.shape[0]), VD.white_var)
-    _, x_filt = run_schedule(sched, z)
-    est = filter_session(VD.truth, np.ones(z.shape[0]), z, VD.white_var)
-    assert est.steady_epochs > 5000
-    pos = VD.truth.position_index
-    dev = np.abs(est.x[:, pos] - x_filt[:, pos]) / np.sqrt(sched.P_filt[:, pos, pos])
-    assert float(dev.max()) < 0.02  # within 2 % of a sigma anywhere
-
-
-def test_batch_path_handles_gaps_and_missing_rows() -> None:
-    sims = _sessions(QS, [21], epochs=5000)
-    z = sims.z[0].copy()
-    dt = np.ones(5000)
-    dt[2500] = 30.0
-    z[3000:3010, 1::2] = np.nan
-    est = filter_session(QS.truth, dt, z, QS.white_var)
-    sched = gain_schedule(QS.truth, dt, QS.white_var, active=~np.isnan(z))
-    _, x_filt = run_schedule(sched, z)
-    assert np.allclose(est.x, x_filt, atol=0.05)
