@@ -1,10 +1,18 @@
 """The daemon's one pipeline: source -> decoder -> filter -> server.
 
-A reader thread blocks on the source (serial, USB, TCP, replay, sim, an
-upstream gpsd) and hands each item to the event loop, which decodes it,
-filters every completed epoch at once and publishes the results. Nothing here
-waits for a client: the server's publish calls only queue bytes (each client
-has a bounded queue; a client that stops reading is dropped).
+A byte source with a file descriptor (serial, TCP) is read by the event loop
+itself while it is connected: ``loop.add_reader`` on ``source.fileno()``, one
+non-blocking ``read(0)`` per wake-up, so a chunk is decoded, filtered and
+published without a hand-off between threads. A reader thread opens the source
+and, whenever the source has no descriptor (being reconnected, or one that
+never has one: USB, replay, sim, an upstream gpsd), blocks on ``read`` and
+hands each item to the event loop through ``call_soon_threadsafe``, at most
+:data:`MAX_IN_FLIGHT` at a time. When the loop sees the descriptor go (the
+reconnecting source closed it after an unplug) it stops watching it and the
+thread takes over again: it waits out the back-off, reopens, and hands the new
+descriptor back to the loop. Nothing here waits for a client: the server's
+publish calls only queue bytes (each client has a bounded queue; a client that
+stops reading is dropped).
 
 Per epoch, in this order (gpsd's order, so clients see the NMEA that caused a
 fix before the fix): the receiver's sentences to NMEA watchers, the TPV with
@@ -119,6 +127,9 @@ class Pipeline:
         self._stop = threading.Event()
         self._in_flight = threading.BoundedSemaphore(MAX_IN_FLIGHT)
         self._thread: threading.Thread | None = None
+        self._watched_fd: int | None = None  # the descriptor the event loop reads
+        self._given_back = threading.Event()  # the loop stopped reading it (or stop())
+        self._loop_error: MarkovGpsError | None = None  # what ended the loop's reading
         self._silent = False
         self._active = False
 
@@ -132,6 +143,8 @@ class Pipeline:
     async def stop(self) -> None:
         """Stop the reader (closing the source unblocks it) and flush what is pending."""
         self._stop.set()
+        self._unwatch()
+        self._given_back.set()
         with contextlib.suppress(Exception):
             self.source.close()
         if self._thread is not None:
@@ -149,7 +162,8 @@ class Pipeline:
         return self._thread is not None and self._thread.is_alive()
 
     def on_source_state(self, active: bool, path: str) -> None:
-        """State callback of a reconnecting source (called from the reader thread)."""
+        """State callback of a reconnecting source (called from the reader thread, or from
+        the event loop when its read found the device gone)."""
         if self._loop is not None:
             self._loop.call_soon_threadsafe(self._device_changed, active)
 
@@ -169,6 +183,8 @@ class Pipeline:
         loop.call_soon_threadsafe(self._device_changed, True)
         while not self._stop.is_set():
             try:
+                if self._hand_over(loop):
+                    continue
                 item = self.source.read(READ_TIMEOUT_S)
             except EndOfSourceError:
                 log.info("%s: end of source", self.path)
@@ -187,6 +203,21 @@ class Pipeline:
                 loop.call_soon_threadsafe(self._on_item, item)
         loop.call_soon_threadsafe(self._finish)
 
+    def _hand_over(self, loop: asyncio.AbstractEventLoop) -> bool:
+        """While the source has a descriptor, let the event loop read it; wait until the
+        loop gives it back (True), re-raising what ended the loop's reading. False when
+        there is no descriptor: the thread reads."""
+        fd = self.source.fileno() if isinstance(self.source, ByteSource) else None
+        if fd is None:
+            return False
+        self._given_back.clear()
+        loop.call_soon_threadsafe(self._watch, fd)
+        self._given_back.wait()
+        error, self._loop_error = self._loop_error, None
+        if error is not None:
+            raise error
+        return True
+
     def _finish(self) -> None:
         self._deliver(self.decoder.flush())
         if not self._stop.is_set():
@@ -194,8 +225,39 @@ class Pipeline:
         self.finished.set()
 
     # -- event loop side -------------------------------------------------------
+    def _watch(self, fd: int) -> None:
+        if self._stop.is_set():
+            self._given_back.set()
+            return
+        assert self._loop is not None
+        self._watched_fd = fd
+        self._loop.add_reader(fd, self._on_readable)
+
+    def _unwatch(self) -> None:
+        fd, self._watched_fd = self._watched_fd, None
+        if fd is not None and self._loop is not None:
+            self._loop.remove_reader(fd)
+
+    def _on_readable(self) -> None:
+        """The watched descriptor is readable: one non-blocking read, processed at once."""
+        fd = self._watched_fd
+        try:
+            item = self.source.read(0.0)
+        except (EndOfSourceError, DeviceError) as exc:
+            self._loop_error = exc
+            item = None
+        if item is not None:
+            self._process(item)
+        elif self._loop_error is not None or self.source.fileno() != fd:
+            # the source was lost (a reconnecting source closed it) or has ended
+            self._unwatch()
+            self._given_back.set()
+
     def _on_item(self, item: Chunk | Epoch) -> None:
         self._in_flight.release()
+        self._process(item)
+
+    def _process(self, item: Chunk | Epoch) -> None:
         try:
             if isinstance(item, Chunk):
                 self.counters.chunks += 1

@@ -1,10 +1,12 @@
 """The interface every byte source (serial, USB, TCP, replay) and epoch source (gpsd) offers.
 
-A source is synchronous and is driven by one reader thread:
+A source is synchronous and is driven by one reader at a time (a thread, or the event loop
+while ``fileno()`` has a descriptor):
 
 * ``open()`` acquires the device (raises :class:`~markovgps.core.errors.DeviceError`);
 * ``read(timeout_s)`` returns the next item, or ``None`` when nothing arrived within
-  ``timeout_s`` seconds (idle is not an error). It raises
+  ``timeout_s`` seconds (idle is not an error); ``read(0)`` of a source with a ``fileno()``
+  does not block (what is there, or ``None``). It raises
   :class:`~markovgps.core.errors.DeviceLostError` when the device went away (unplug, EOF,
   connection reset; reopening may help) and :class:`~markovgps.core.errors.EndOfSourceError` when a
   finite source (a replay) is done;

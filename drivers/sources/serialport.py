@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import threading
 import time
 
@@ -90,9 +91,13 @@ class SerialSource(ByteSource):
         return int(port.fileno())
 
     def read(self, timeout_s: float) -> Chunk | None:
+        """What arrived within ``timeout_s``; ``timeout_s <= 0`` is one non-blocking read of
+        whatever is there (the event loop's read when ``fileno`` became readable)."""
         port = self._port
         if port is None:
             raise DeviceLostError(f"{self._name}: not open")
+        if timeout_s <= 0.0:
+            return self._read_available(port)
         try:
             if timeout_s != self._timeout_s:
                 port.timeout = timeout_s
@@ -106,6 +111,19 @@ class SerialSource(ByteSource):
             # pyserial raises TypeError/AttributeError when close() raced with the read.
             raise DeviceLostError(f"{self._name}: read failed: {err}") from err
         return Chunk(bytes(first) + bytes(rest), time.time())
+
+    def _read_available(self, port: serial.Serial) -> Chunk | None:
+        # pyserial opens the tty non-blocking: one os.read instead of pyserial's select,
+        # read(1), TIOCINQ and read(rest)
+        try:
+            data = os.read(port.fileno(), READ_MAX_BYTES)
+        except BlockingIOError:
+            return None
+        except (OSError, TypeError, AttributeError, serial.SerialException) as err:
+            raise DeviceLostError(f"{self._name}: read failed: {err}") from err
+        if not data:  # a tty that is gone reads as ready with nothing in it
+            raise DeviceLostError(f"{self._name}: read failed: device returned no data")
+        return Chunk(data, time.time())
 
     def write(self, data: bytes) -> None:
         with self._lock:
