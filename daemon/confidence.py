@@ -140,8 +140,9 @@ def _solve_increasing(prob: Callable[[float], float], target: float, lo: float, 
 def _check(probability: float, variances_m2: Sequence[float]) -> None:
     if not 0.0 < probability < 1.0:
         raise ModelError(f"probability must lie in (0, 1), got {probability}")
-    if any(not math.isfinite(v) or v < 0.0 for v in variances_m2):
-        raise ModelError(f"variances must be finite and >= 0, got {tuple(variances_m2)}")
+    for v in variances_m2:
+        if not 0.0 <= v < math.inf:  # NaN fails too
+            raise ModelError(f"variances must be finite and >= 0, got {tuple(variances_m2)}")
 
 
 def circle_radius_exact_m(
@@ -251,9 +252,23 @@ def sphere_radius_m(variances_m2: Sequence[float], probability: float = PROBABIL
     u = var_b / var_a
     v = var_c / var_b if var_b > 0.0 else 0.0
     x, y = 2.0 * u - 1.0, 2.0 * v - 1.0
-    # sum_ij c_ij T_i(x) T_j(y): a Clenshaw sum in y per row, then one in x
-    rows = [_clenshaw(y, row) for row in _sphere_coefficient_lists()]
-    return math.sqrt(var_a) * _clenshaw(x, rows)
+    # sum_ij c_ij T_i(x) T_j(y) = t_x . C . t_y: two small products (a Clenshaw sum per row in
+    # plain floats costs twice as much)
+    t_x = _chebyshev_values(x, _SPHERE_NODES)
+    t_y = _chebyshev_values(y, _SPHERE_NODES)
+    shape = float(np.dot(np.dot(t_x, _sphere_shape_coefficients()), t_y))
+    return math.sqrt(var_a) * shape
+
+
+def _chebyshev_values(x: float, count: int) -> list[float]:
+    """T_0(x) .. T_{count-1}(x) by the three-term recurrence (|x| <= 1: bounded, stable)."""
+    values = [1.0, x]
+    two_x = 2.0 * x
+    previous, current = 1.0, x
+    for _ in range(count - 2):
+        previous, current = current, two_x * current - previous
+        values.append(current)
+    return values[:count]
 
 
 def _clenshaw(x: float, coefficients: Sequence[float]) -> float:
@@ -270,12 +285,7 @@ def _circle_coefficient_list() -> tuple[float, ...]:
     return tuple(float(c) for c in _circle_shape_coefficients())
 
 
-@functools.cache
-def _sphere_coefficient_lists() -> tuple[tuple[float, ...], ...]:
-    return tuple(tuple(float(c) for c in row) for row in _sphere_shape_coefficients())
-
-
 def warm_up() -> None:
     """Build the interpolation tables now (about 0.1 s) rather than at the first fix."""
     _circle_coefficient_list()
-    _sphere_coefficient_lists()
+    _sphere_shape_coefficients()

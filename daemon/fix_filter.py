@@ -44,7 +44,6 @@ Policies (each counted in :class:`FilterCounters`):
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -369,43 +368,53 @@ class FixFilter:
         assert self.frame is not None
         bank = self.bank
         n = self.design.n_per_axis
-        x = bank.x
+        x = bank.x.tolist()  # plain floats: numpy's per-element access costs more here
         P = bank.P
-        pos = [x[a * n] for a in range(3)]
-        vel = (float(x[1]), float(x[n + 1]), float(x[2 * n + 1]))
-        lat, lon, alt = self.frame.geodetic_of(float(pos[0]), float(pos[1]), float(pos[2]))
+        vel = (x[1], x[n + 1], x[2 * n + 1])
+        lat, lon, alt_hae = self.frame.geodetic_of(x[0], x[n], x[2 * n])
         vertical = epoch.mode >= FixMode.FIX_3D
-        alt_hae = float(alt)
         geoid = epoch.geoid_sep_m
-        fields: dict[str, object] = {
-            "lat_deg": float(lat),
-            "lon_deg": float(lon),
-            "vel_enu_mps": vel if vertical else (vel[0], vel[1], 0.0),
-            "speed_mps": None,
-            "track_deg": None,
-            "climb_mps": None,
-        }
+        alt_hae_m, alt_msl_m = epoch.alt_hae_m, epoch.alt_msl_m
         if vertical:
-            if epoch.alt_hae_m is not None or geoid is not None:
-                fields["alt_hae_m"] = alt_hae
-                fields["alt_msl_m"] = None if geoid is None else alt_hae - geoid
+            if alt_hae_m is not None or geoid is not None:
+                alt_hae_m = alt_hae
+                alt_msl_m = None if geoid is None else alt_hae - geoid
             else:  # the receiver gave MSL only: the filter ran on MSL heights
-                fields["alt_msl_m"] = alt_hae
-        smoothed = dataclasses.replace(epoch, **fields)  # type: ignore[arg-type]
-        i = [a * n for a in range(3)]
-        var = [float(P[j, j]) for j in i]
-        unc = FixUncertainty(
-            sigma_e_m=math.sqrt(var[0]),
-            sigma_n_m=math.sqrt(var[1]),
-            sigma_u_m=math.sqrt(var[2]) if vertical else None,
-            cov_en_m2=float(P[i[0], i[1]]),
+                alt_msl_m = alt_hae
+        # the receiver's epoch with the filter's position and velocity, its fields in Epoch's
+        # order (dataclasses.replace costs twice as much, keywords a third more)
+        smoothed = Epoch(
+            epoch.device,
+            epoch.time_s,
+            epoch.mode,
+            epoch.status,
+            lat,
+            lon,
+            alt_hae_m,
+            alt_msl_m,
+            geoid,
+            None,  # speed, track and climb: from vel_enu_mps
+            None,
+            None,
+            vel if vertical else (vel[0], vel[1], 0.0),
+            epoch.satellites_used,
+            epoch.dops,
+            epoch.sigmas,
+            epoch.discards,
+            epoch.protocol,
         )
-        err = bank.error_m
-        innov = step.innovation
+        var_e, var_n, var_u = float(P[0, 0]), float(P[n, n]), float(P[2 * n, 2 * n])
+        unc = FixUncertainty(
+            sigma_e_m=math.sqrt(var_e),
+            sigma_n_m=math.sqrt(var_n),
+            sigma_u_m=math.sqrt(var_u) if vertical else None,
+            cov_en_m2=float(P[0, n]),
+        )
+        innov = step.innovation.tolist()
         report = FilterReport(
-            error_enu_m=(float(err[0]), float(err[1]), float(err[2])) if err.size else None,
-            sigma_enu_m=(unc.sigma_e_m, unc.sigma_n_m, math.sqrt(var[2])),
-            innovation_enu_m=(float(innov[0]), float(innov[2]), float(innov[4])),
+            error_enu_m=(x[2], x[n + 2], x[2 * n + 2]) if self.design.augmented else None,
+            sigma_enu_m=(unc.sigma_e_m, unc.sigma_n_m, math.sqrt(var_u)),
+            innovation_enu_m=(innov[0], innov[2], innov[4]),
             nis=step.nis,
             gated=not step.accepted,
             gated_epochs=bank.rejected,

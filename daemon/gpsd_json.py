@@ -62,8 +62,9 @@ import json.encoder
 import math
 import time
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import metadata
+from typing import cast
 
 from markovgps.drivers.epoch import Dops, Epoch, FixMode, FixStatus, ReceiverSigmas
 from markovgps.drivers.sky import Satellite, Sky
@@ -144,6 +145,11 @@ class _Layout:
 
     rank: Mapping[str, int]
     float_format: Mapping[str, str]  # member -> format spec such as ".9f"
+    # member names in insertion order -> the members in gpsd's order, each as (name,
+    # '"name":', float format or None): a class's objects are built alike, so one look-up
+    plans: dict[tuple[str, ...], list[tuple[str, str, str | None]]] = field(
+        default_factory=dict, compare=False
+    )
 
 
 def _layout(order: Sequence[str], decimals: Mapping[str, int]) -> _Layout:
@@ -208,23 +214,60 @@ def _encode_value(value: object, spec: str | None, name: str, out: list[str]) ->
         raise TypeError(f"cannot encode {type(value).__name__} as gpsd JSON")
 
 
+_MAX_PLANS = 64  # per layout (objects with other members than usual still encode, unplanned)
+
+
+def _plan(layout: _Layout, names: tuple[str, ...]) -> list[tuple[str, str, str | None]]:
+    rank = layout.rank
+    float_format = layout.float_format
+    plan = [
+        (name, _key(name), float_format.get(name))
+        for name in sorted(names, key=lambda n: rank.get(n, _LAST_RANK))
+    ]
+    if len(layout.plans) < _MAX_PLANS:
+        layout.plans[names] = plan
+    return plan
+
+
 def _encode_object(obj: Mapping[str, object], out: list[str], layout: _Layout | None) -> None:
     if layout is None:
         cls = obj.get("class")
         layout = _LAYOUTS.get(cls, _UNKNOWN) if isinstance(cls, str) else _UNKNOWN
-    rank = layout.rank
-    float_format = layout.float_format
+    names = tuple(obj)
+    plan = layout.plans.get(names) or _plan(layout, names)
     out.append("{")
     first = True
-    for name in sorted(obj, key=lambda n: rank.get(n, _LAST_RANK)):
+    for name, key, spec in plan:
         value = obj[name]
-        if _is_absent(value):
+        kind = type(value)
+        # the common cases inline (exact types: bool, enums and float subclasses go below)
+        if kind is float:
+            if value - value != 0.0:  # type: ignore[operator]  # NaN or infinite: absent
+                continue
+            if spec is None:
+                text = repr(value)
+            else:
+                text = format(value, spec)
+                if text[0] == "-" and name in _NO_NEGATIVE_ZERO and float(text) == 0.0:
+                    text = text[1:]
+        elif kind is str:
+            text = _encode_string(cast(str, value))
+        elif kind is int and spec is None:
+            text = str(value)
+        elif value is None:
             continue
-        if not first:
+        else:
+            if _is_absent(value):
+                continue
+            parts: list[str] = []
+            _encode_value(value, spec, name, parts)
+            text = "".join(parts)
+        if first:
+            first = False
+        else:
             out.append(",")
-        first = False
-        out.append(_key(name))
-        _encode_value(value, float_format.get(name), name, out)
+        out.append(key)
+        out.append(text)
     out.append("}")
 
 
@@ -254,7 +297,14 @@ def iso8601_ms(time_s: float) -> str:
     """POSIX seconds as ``YYYY-MM-DDTHH:MM:SS.sssZ``, rounded to the nearest millisecond."""
     total_ms = math.floor(time_s * 1000.0 + 0.5)
     seconds, ms = divmod(total_ms, 1000)
-    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(seconds)) + f".{ms:03d}Z"
+    return f"{_whole_second(seconds)}.{ms:03d}Z"
+
+
+@functools.lru_cache(maxsize=8)
+def _whole_second(seconds: int) -> str:
+    """``YYYY-MM-DDTHH:MM:SS`` of POSIX ``seconds`` (cached: an epoch's reports, and the
+    epochs of one second, share it)."""
+    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(seconds))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
