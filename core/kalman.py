@@ -20,7 +20,8 @@ Two ways to run it:
   rediscretisation with a cache for repeated dt), an innovation gate and
   re-initialisation after an outage. When dt, R and the set of measured rows
   repeat and P has converged, the covariance recursion is skipped: the step is
-  then two matrix-vector products with the cached steady-state gain.
+  then one matrix-vector product with the cached steady-state gain (and a dot
+  product for the gate).
 * :func:`gain_schedule` + :func:`run_schedule` - the gains do not depend on the
   data, so for a known sequence of dt and R they are computed once and applied
   to any number of data sets at once (simulation, recorded sessions).
@@ -61,18 +62,19 @@ def covariance_step(
     The Riccati part of :meth:`KalmanBank.step` (Joseph form), for gain
     schedules and the batch path; ``H`` with zero rows for absent measurements
     and their placeholder variances in ``r``. Direct BLAS calls, as in
-    :meth:`KalmanBank.step`: at this size a call's overhead is the cost.
+    :meth:`KalmanBank.step`: at this size a call's overhead is the cost (and
+    positional arguments: keywords cost the f2py wrappers about 0.4 us a call).
     """
-    P_pred = _dgemm(1.0, _dgemm(1.0, phi, P), phi, beta=1.0, c=q, trans_b=1)
+    P_pred = _dgemm(1.0, _dgemm(1.0, phi, P), phi, 1.0, q, 0, 1)  # beta, c, trans_a, trans_b
     HP = _dgemm(1.0, H, P_pred)  # = (P_pred H^T)^T
-    S = _dgemm(1.0, HP, H, trans_b=1)
+    S = _dgemm(1.0, HP, H, 0.0, None, 0, 1)
     S.ravel(order="K")[:: S.shape[0] + 1] += r  # the diagonal, through a view in memory order
-    _, KT, info = _dposv(S, HP, lower=1, overwrite_a=1)
+    _, KT, info = _dposv(S, HP, 1, 1)  # lower, overwrite_a
     if info != 0:
         raise ModelError(f"innovation covariance is not positive definite (dposv info={info})")
-    ikh = _dgemm(-1.0, KT, H, beta=1.0, c=_eye_f(P.shape[0]), trans_a=1)
-    krk = _dgemm(1.0, KT * r[:, None], KT, trans_a=1)
-    P_filt = _dgemm(1.0, _dgemm(1.0, ikh, P_pred), ikh, beta=1.0, c=krk, trans_b=1, overwrite_c=1)
+    ikh = _dgemm(-1.0, KT, H, 1.0, _eye_f(P.shape[0]), 1)
+    krk = _dgemm(1.0, KT * r[:, None], KT, 0.0, None, 1)
+    P_filt = _dgemm(1.0, _dgemm(1.0, ikh, P_pred), ikh, 1.0, krk, 0, 1, 1)
     P_filt += P_filt.T
     P_filt *= 0.5
     return KT.T, P_pred, P_filt
@@ -107,30 +109,38 @@ class StepReport(NamedTuple):
     dof: int
     accepted: bool
     reinitialised: bool
-    raw_innovation: FloatArray  # y, or L^-1 y on the steady path (then colour = L)
+    raw_innovation: FloatArray  # y; on the steady path [x; L^-1 y] (then colour = L)
     colour: FloatArray | None = None
 
     @property
     def innovation(self) -> FloatArray:
         """The innovation y (m,): measurement minus predicted measurement."""
-        if self.colour is None:
+        colour = self.colour
+        if colour is None:
             return self.raw_innovation
-        return np.asarray(self.colour @ self.raw_innovation, dtype=np.float64)
+        white = self.raw_innovation[-colour.shape[0] :]
+        return np.asarray(colour @ white, dtype=np.float64)
+
+
+#: ``tuple.__new__(StepReport, (...))`` makes a StepReport without NamedTuple's Python-level
+#: ``__new__`` (0.3 us instead of 0.7 us, of the steady path's 4 us).
+_new_report = tuple.__new__
 
 
 @dataclass(frozen=True, slots=True)
 class _Steady:
     """The cached steady-state step for one (dt, R), all rows measured.
 
-    ``bx`` @ x + ``bz`` @ z = [(I - K H) Phi x + K z; L^-1 (z - H Phi x)], L the
-    Cholesky factor of S: two products give the new state and the whitened
-    innovation, whose square norm is the NIS.
+    ``step`` @ [x; z] = [(I - K H) Phi x + K z; 0; L^-1 (z - H Phi x)], L the
+    Cholesky factor of S: one product gives the new state and the whitened
+    innovation, whose square norm is the NIS. The zero rows leave a slot for
+    the next epoch's z, so that the product is also the next one's input
+    vector ((N + 2m) x (N + m); BLAS reads the first N + m entries).
     """
 
     dt_s: float
     r_bytes: bytes
-    bx: FloatArray
-    bz: FloatArray
+    step: FloatArray
     chol: FloatArray
     P: FloatArray
     threshold: float
@@ -167,8 +177,12 @@ class KalmanBank:
         self._m = design.n_meas
         self._N = design.n_states
         self._thresholds = [self._threshold(d) for d in range(self._m + 1)]
+        # work buffers of _update: [H P_pred | y], and R as a matrix (its diagonal is a view)
+        self._rhs = np.zeros((self._m, self._N + 1), order="F")
+        self._r_full = np.zeros((self._m, self._m), order="F")
+        self._r_diag = self._r_full.ravel(order="K")[:: self._m + 1]
         self._since_symmetrised = 0
-        self.x, self.P = design.prior()
+        self._x, self.P = design.prior()
         self.P = np.asfortranarray(self.P)
         self.started = False
         self.epochs = 0
@@ -176,19 +190,20 @@ class KalmanBank:
         self.reinitialisations = 0
         self._last_key: tuple[float, bytes] | None = None
         self._steady: _Steady | None = None
+        self._steady_v = np.zeros(0)  # the steady path's product vector (see _Steady)
 
     # -- state management -------------------------------------------------
     def reset(self, position_m: FloatArray | None = None) -> None:
         """Restart from the prior (diffuse position centred on ``position_m`` (axes,))."""
         self._leave_steady()
-        self.x, self.P = self.design.prior(position_m)
+        self._x, self.P = self.design.prior(position_m)
         self._last_key = None
         self.started = False
 
     def shift_position(self, delta_m: FloatArray) -> None:
         """Add ``delta_m`` (axes,) to the position estimates (a change of the frame's origin)."""
         self._leave_steady()
-        self.x[self.design.position_index] += delta_m
+        self._x[self.design.position_index] += delta_m
 
     def reset_error_state(self) -> None:
         """Forget the correlated error: u, u' back to their stationary prior, uncorrelated.
@@ -205,7 +220,7 @@ class KalmanBank:
         for a, axis in enumerate(self.design.axes):
             assert axis.error is not None
             s = slice(a * n + 2, a * n + 4)
-            self.x[s] = 0.0
+            self._x[s] = 0.0
             self.P[s, :] = 0.0
             self.P[:, s] = 0.0
             self.P[s, s] = axis.error.stationary_covariance
@@ -214,7 +229,7 @@ class KalmanBank:
     def _leave_steady(self) -> None:
         st = self._steady
         if st is not None:
-            self.x = np.array(self.x)
+            self._x = np.array(self._steady_v[: self._N])
             self.P = st.P.copy()
             self._steady = None
 
@@ -250,14 +265,15 @@ class KalmanBank:
         """
         st = self._steady
         if st is not None and dt_s == st.dt_s and r.tobytes() == st.r_bytes:
-            out = _dgemv(1.0, st.bx, self.x, beta=1.0, y=_dgemv(1.0, st.bz, z), overwrite_y=1)
-            N = self._N
-            g = out[N:]
-            nis = float(_ddot(g, g))
+            N, m = self._N, self._m
+            v = self._steady_v  # the last product: [x; slot; L^-1 y]
+            v[N : N + m] = z
+            out = _dgemv(1.0, st.step, v)
+            nis: float = _ddot(out, out, m, N + m, 1, N + m, 1)  # |L^-1 y|^2, without a slice
             if nis <= st.threshold:
                 self.epochs += 1
-                self.x = out[:N]  # a view of this step's product: nothing is copied
-                return StepReport(nis, self._m, True, False, g, st.chol)
+                self._steady_v = out  # x is its head (the property): nothing is copied
+                return _new_report(StepReport, (nis, m, True, False, out, st.chol))
             # NaN (a row is absent) or a gate rejection: take the general path
             self._leave_steady()
         return self._step_general(dt_s, z, r)
@@ -280,10 +296,10 @@ class KalmanBank:
         if dt_s > 0.0:
             hit = self._transitions.get(dt_s)
             phi, q = self.transition(dt_s) if hit is None else hit
-            x_pred = _dgemv(1.0, phi, self.x)
-            P_pred = _dgemm(1.0, _dgemm(1.0, phi, self.P), phi, beta=1.0, c=q, trans_b=1)
+            x_pred = _dgemv(1.0, phi, self._x)
+            P_pred = _dgemm(1.0, _dgemm(1.0, phi, self.P), phi, 1.0, q, 0, 1)
         else:
-            phi, x_pred, P_pred = self._eye, self.x, self.P
+            phi, x_pred, P_pred = self._eye, self._x, self.P
         H, rm, dof = self._H, r, self._m
         up = self._update(x_pred, P_pred, H, z, r)
         if up is None:  # NaN: some rows are absent (or the data are broken)
@@ -292,22 +308,27 @@ class KalmanBank:
             H = np.asfortranarray(self._H * active[:, None])
             rm = np.where(active, r, _ABSENT_VAR)
             up = self._update(x_pred, P_pred, H, np.where(active, z, 0.0), rm)
-        if up is None or not up[3] <= self._thresholds[dof]:
-            nis = math.nan if up is None else up[3]
-            y = np.zeros(self._m) if up is None else up[2]
-            self.x, self.P = x_pred, P_pred
+        if up is None or not up[4] <= self._thresholds[dof]:
+            nis = math.nan if up is None else up[4]
+            y = np.zeros(self._m) if up is None else up[3]
+            self._x, self.P = x_pred, P_pred
             self.rejected += 1
             self._last_key = None
             return StepReport(nis, dof, False, reinit, y)
-        KT, chol, y, nis = up
-        x = _dgemv(1.0, KT, y, beta=1.0, y=x_pred, trans=1)
-        # Joseph form: P = (I - K H) P_pred (I - K H)^T + K R K^T
-        ikh = _dgemm(-1.0, KT, H, beta=1.0, c=self._eye, trans_a=1)  # c is copied, not written
-        krk = _dgemm(1.0, KT * rm[:, None], KT, trans_a=1)
-        P = _dgemm(1.0, _dgemm(1.0, ikh, P_pred), ikh, beta=1.0, c=krk, trans_b=1, overwrite_c=1)
+        KT, HP, chol, y, nis = up
+        x = _dgemv(1.0, KT, y, 1.0, x_pred, 0, 1, 0, 1, 1)  # x_pred + K y (trans=1)
+        # Joseph form, P = (I - K H) P_pred (I - K H)^T + K R K^T, multiplied out in an order
+        # that needs three products: A = (I - K H) P_pred = P_pred - K (H P_pred), then
+        # P = A - A H^T K^T + K R K^T = A + (R K^T - H A^T)^T K^T. It is the same expression
+        # for any K (no use is made of K being optimal), so it keeps the Joseph form's
+        # first-order insensitivity to errors in K.
+        A = _dgemm(-1.0, KT, HP, 1.0, P_pred, 1)  # c = P_pred is copied, not written
+        rkt = _dgemm(1.0, self._r_full, KT)  # R K^T: R as a matrix, from _update
+        P = _dgemm(1.0, _dgemm(-1.0, H, A, 1.0, rkt, 0, 1, 1), KT, 1.0, A, 1, 0, 1)
         self._since_symmetrised += 1
         if self._since_symmetrised >= _SYMMETRISE_EVERY:
-            P = np.asfortranarray(0.5 * (P + P.T))
+            P += P.T  # numpy buffers the overlapping operands
+            P *= 0.5
             self._since_symmetrised = 0
         key: tuple[float, bytes] | None = None
         if dt_s > 0.0 and dof == self._m:
@@ -318,30 +339,33 @@ class KalmanBank:
                     P = np.asfortranarray(0.5 * (P + P.T))
                     self._enter_steady(dt_s, r, phi, KT.T, H, chol, P, x)
                     return StepReport(nis, dof, True, reinit, y)
-        self.x = x
+        self._x = x
         self.P = P
         self._last_key = key
-        return StepReport(nis, dof, True, reinit, y)
+        return _new_report(StepReport, (nis, dof, True, reinit, y, None))
 
     def _update(
         self, x_pred: FloatArray, P_pred: FloatArray, H: FloatArray, z: FloatArray, r: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray, float] | None:
-        """(K^T, Cholesky factor of S, innovation y, NIS), or None when the NIS is NaN."""
-        N, m = self._N, self._m
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float] | None:
+        """(K^T, H P_pred, Cholesky factor of S, innovation y, NIS), or None when the NIS is NaN.
+
+        H P_pred is a view of a buffer that the next call overwrites.
+        """
+        N = self._N
         # rhs = [H P_pred | y] (m x (N+1), Fortran order): one solve gives K^T and S^-1 y
-        rhs = np.empty((m, N + 1), order="F")
-        HP = _dgemm(1.0, H, P_pred, c=rhs[:, :N], overwrite_c=1)  # written into rhs
-        S = _dgemm(1.0, HP, H, trans_b=1)
-        S.ravel(order="K")[:: m + 1] += r  # the diagonal, through a view in memory order
-        y = _dgemv(-1.0, H, x_pred, beta=1.0, y=z)
+        rhs = self._rhs
+        HP = _dgemm(1.0, H, P_pred, 0.0, rhs[:, :N], 0, 0, 1)  # written into rhs
+        self._r_diag[:] = r
+        S = _dgemm(1.0, HP, H, 1.0, self._r_full, 0, 1)  # H P H^T + R (c is copied)
+        y = _dgemv(-1.0, H, x_pred, 1.0, z)
         rhs[:, N] = y
-        chol, sol, info = _dposv(S, rhs, lower=1, overwrite_a=1, overwrite_b=1)
+        chol, sol, info = _dposv(S, rhs, 1, 1)  # lower, overwrite_a; rhs is kept
         if info != 0:  # S not positive definite: NaN in the data, or a broken P
             return None
-        nis = float(_ddot(y, sol[:, N]))
+        nis: float = _ddot(y, sol[:, N])
         if math.isnan(nis):
             return None
-        return sol[:, :N], chol, y, nis
+        return sol[:, :N], HP, chol, y, nis
 
     def _enter_steady(
         self,
@@ -358,19 +382,30 @@ class KalmanBank:
         C = np.dot(H, phi)
         chol = np.tril(chol)
         l_inv = np.linalg.inv(chol)
-        big = np.zeros((N + m, N + m), order="F")
+        big = np.zeros((N + 2 * m, N + m), order="F")
         big[:N, :N] = np.dot(self._eye - np.dot(K, H), phi)
         big[:N, N:] = K
-        big[N:, :N] = -np.dot(l_inv, C)
-        big[N:, N:] = l_inv
+        big[N + m :, :N] = -np.dot(l_inv, C)
+        big[N + m :, N:] = l_inv
         self.P = P
-        self._steady = _Steady(
-            dt_s, r.tobytes(), big[:, :N], big[:, N:], chol, P, self._threshold(m)
-        )
+        self._steady = _Steady(dt_s, r.tobytes(), big, chol, P, self._threshold(m))
         self._last_key = None
-        self.x = np.array(x)
+        self._steady_v = np.zeros(N + 2 * m)
+        self._steady_v[:N] = x
 
     # -- read-outs ------------------------------------------------------------
+    @property
+    def x(self) -> FloatArray:
+        """The state estimate (N,); on the steady path a view of the last product."""
+        return self._steady_v[: self._N] if self._steady is not None else self._x
+
+    @x.setter
+    def x(self, value: FloatArray) -> None:
+        if self._steady is not None:
+            self._steady_v[: self._N] = value
+        else:
+            self._x = np.asarray(value, dtype=np.float64)
+
     @property
     def steady(self) -> bool:
         """True while the cached steady-state step is in use."""
