@@ -252,23 +252,11 @@ def sphere_radius_m(variances_m2: Sequence[float], probability: float = PROBABIL
     u = var_b / var_a
     v = var_c / var_b if var_b > 0.0 else 0.0
     x, y = 2.0 * u - 1.0, 2.0 * v - 1.0
-    # sum_ij c_ij T_i(x) T_j(y) = t_x . C . t_y: two small products (a Clenshaw sum per row in
-    # plain floats costs twice as much)
-    t_x = _chebyshev_values(x, _SPHERE_NODES)
-    t_y = _chebyshev_values(y, _SPHERE_NODES)
-    shape = float(np.dot(np.dot(t_x, _sphere_shape_coefficients()), t_y))
-    return math.sqrt(var_a) * shape
-
-
-def _chebyshev_values(x: float, count: int) -> list[float]:
-    """T_0(x) .. T_{count-1}(x) by the three-term recurrence (|x| <= 1: bounded, stable)."""
-    values = [1.0, x]
-    two_x = 2.0 * x
-    previous, current = 1.0, x
-    for _ in range(count - 2):
-        previous, current = current, two_x * current - previous
-        values.append(current)
-    return values[:count]
+    # sum_ij c_ij T_i(x) T_j(y): a Clenshaw sum in y per row, then one in x (plain floats:
+    # numpy's products cost less hot but more when its code is out of the cache, as it is
+    # at 10 Hz)
+    rows = [_clenshaw(y, row) for row in _sphere_coefficient_lists()]
+    return math.sqrt(var_a) * _clenshaw(x, rows)
 
 
 def _clenshaw(x: float, coefficients: Sequence[float]) -> float:
@@ -285,7 +273,12 @@ def _circle_coefficient_list() -> tuple[float, ...]:
     return tuple(float(c) for c in _circle_shape_coefficients())
 
 
+@functools.cache
+def _sphere_coefficient_lists() -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(c) for c in row) for row in _sphere_shape_coefficients())
+
+
 def warm_up() -> None:
     """Build the interpolation tables now (about 0.1 s) rather than at the first fix."""
     _circle_coefficient_list()
-    _sphere_shape_coefficients()
+    _sphere_coefficient_lists()

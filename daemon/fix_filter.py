@@ -323,8 +323,10 @@ class FixFilter:
                 return self.process(epoch)
         else:
             self._streak = 0
-        self._maybe_reanchor()
-        return self._smoothed(epoch, report, z)
+        x = self.bank.x.tolist()  # plain floats: numpy's per-element access costs more here
+        if self._maybe_reanchor(x):
+            x = self.bank.x.tolist()
+        return self._smoothed(epoch, report, x)
 
     def _step(
         self, time_s: float, z: FloatArray, gst: tuple[float | None, ...] | None
@@ -349,26 +351,29 @@ class FixFilter:
         self.last_time_s = epoch.time_s
         self._streak = 0
 
-    def _maybe_reanchor(self) -> None:
+    def _maybe_reanchor(self, x: list[float]) -> bool:
+        """Move the frame to the estimate when it is too far from it; ``x`` is the state."""
         if self.frame is None or self.settings.reference is not None:
-            return
+            return False
+        n = self.design.n_per_axis
+        if math.hypot(x[0], x[n]) <= self.settings.reanchor_distance_m:
+            return False
         pos = self.bank.position_m
-        if float(np.hypot(pos[0], pos[1])) <= self.settings.reanchor_distance_m:
-            return
         lat, lon, alt = self.frame.geodetic_of(float(pos[0]), float(pos[1]), float(pos[2]))
         self.frame = LocalFrame(lat, lon, alt)
         self.bank.shift_position(-pos)
         self.counters.reanchors += 1
+        return True
 
     # -- outputs ---------------------------------------------------------------
     def _raw(self, epoch: Epoch) -> SmoothedFix:
         return SmoothedFix(epoch, epoch, False, None, None)
 
-    def _smoothed(self, epoch: Epoch, step: StepReport, z: FloatArray) -> SmoothedFix:
+    def _smoothed(self, epoch: Epoch, step: StepReport, x: list[float]) -> SmoothedFix:
+        """The published fix from the state ``x`` (plain floats) and the bank's covariance."""
         assert self.frame is not None
         bank = self.bank
         n = self.design.n_per_axis
-        x = bank.x.tolist()  # plain floats: numpy's per-element access costs more here
         P = bank.P
         vel = (x[1], x[n + 1], x[2 * n + 1])
         lat, lon, alt_hae = self.frame.geodetic_of(x[0], x[n], x[2 * n])
@@ -403,12 +408,12 @@ class FixFilter:
             epoch.discards,
             epoch.protocol,
         )
-        var_e, var_n, var_u = float(P[0, 0]), float(P[n, n]), float(P[2 * n, 2 * n])
+        var_e, var_n, var_u = P.item(0, 0), P.item(n, n), P.item(2 * n, 2 * n)
         unc = FixUncertainty(
             sigma_e_m=math.sqrt(var_e),
             sigma_n_m=math.sqrt(var_n),
             sigma_u_m=math.sqrt(var_u) if vertical else None,
-            cov_en_m2=float(P[0, n]),
+            cov_en_m2=P.item(0, n),
         )
         innov = step.innovation.tolist()
         report = FilterReport(

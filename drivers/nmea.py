@@ -36,6 +36,7 @@ Rules, chosen to match gpsd where the two reference parsers differ:
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -233,8 +234,10 @@ def _dop(text: str) -> float | None:
     return None if value is None or value >= DOP_INVALID else value
 
 
+@functools.lru_cache(maxsize=16)
 def _tod_ms(text: str) -> int | None:
-    """``hhmmss[.s...]`` -> milliseconds of the UTC day."""
+    """``hhmmss[.s...]`` -> milliseconds of the UTC day (cached: a cycle's sentences carry
+    the same time)."""
     if not text:
         return None
     if len(text) < 6 or not text[:6].isdigit() or (len(text) > 6 and text[6] != "."):
@@ -265,8 +268,10 @@ def _ddmmyy(text: str, *, month_first: bool = False) -> tuple[int, int, int] | N
     return (year, month, day)
 
 
+@functools.lru_cache(maxsize=16)
 def _angle(value: str, hemisphere: str, negative: str, positive: str) -> float | None:
-    """``dddmm.mmmm`` + hemisphere letter -> signed decimal degrees."""
+    """``dddmm.mmmm`` + hemisphere letter -> signed decimal degrees (cached: GGA and RMC of
+    a cycle carry the same position)."""
     if not value or not hemisphere:
         return None
     if hemisphere not in (positive, negative):
