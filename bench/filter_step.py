@@ -13,7 +13,8 @@ states, 6 measurement rows); the data are a simulated session, so the gate
 * ``fixed_rate_us_per_epoch`` / ``speedup_vs_filterpy_fixed_rate``: our online
   step once dt and R repeat and P has converged (the steady-state step);
 * ``batch_epochs_per_s``: filtering a 24 h, 1 Hz session in one call
-  (:func:`markovgps.core.batch.filter_session`), gains included;
+  (:func:`markovgps.core.batch.filter_session`), gains included (after one untimed
+  call: the first call of a process pays for its memory and a cold CPU);
 * ``adaptive_cost_vs_general_3h``: the self-calibrating filter
   (:class:`markovgps.core.adaptive.AdaptiveFilter`, from a wrong guess) against the plain
   step on the same 3 h session, general path, refits and the first 20 minutes'
@@ -137,13 +138,19 @@ def main() -> None:
     # against the plain filter on the same epochs
     hours3 = z_all[:10_800]
     r3 = np.resize(r_var, (hours3.shape[0], r_var.shape[1]))
-    for _ in range(3):
-        ada.append(time_adaptive(hours3, r3) / time_general(hours3, r3))
+    for i in range(5):  # pairs in alternating order, so that a drift of the machine cancels
+        if i % 2:
+            t_plain = time_general(hours3, r3)
+            ada.append(time_adaptive(hours3, r3) / t_plain)
+        else:
+            t_self = time_adaptive(hours3, r3)
+            ada.append(t_self / time_general(hours3, r3))
     adaptive_ratio = statistics.median(ada)
 
     day = _session(86_400, seed=11)
+    filter_session(sc.truth, np.ones(day.shape[0]), day, sc.white_var)  # warm-up, untimed
     batch = []
-    for _ in range(max(3, args.rounds // 2)):
+    for _ in range(max(5, args.rounds)):
         t0 = time.perf_counter()
         filter_session(sc.truth, np.ones(day.shape[0]), day, sc.white_var)
         batch.append(time.perf_counter() - t0)

@@ -53,6 +53,7 @@ Pure computation (numpy only).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -193,21 +194,24 @@ class LagSums:
         self.lags = np.unique(np.rint(np.geomspace(1.0, longest, lag_count)).astype(np.intp))
         self._hist = int(self.lags[-1])
         self._buf = np.full((self._hist + BLOCK_SLOTS, n_axes), np.nan)
+        # buffer rows of the partners of each pending slot at each lag (BLOCK_SLOTS, L)
+        self._pair_index = self._hist + np.arange(BLOCK_SLOTS)[:, None] - self.lags[None, :]
         self._pending = 0
         self.sums_m2 = np.zeros((self.lags.size, n_axes))
         self.pairs = np.zeros((self.lags.size, n_axes))
         self._t0: float | None = None
         self._slot = -1
         self.first_slot = -1
-        self.present = np.zeros(n_axes, dtype=np.int64)  # finite values stored per column
+        self.present = np.zeros(n_axes, dtype=np.int64)  # finite values per column, at flush
         self._span_before_s = 0.0  # span of restored sums (s)
         self._limit: FloatArray | None = None  # squared one-slot jump limit per axis (m^2)
         self.screened = 0  # slots with at least one axis screened out as a jump
         # motion compensation: dead-reckoned displacement, last velocity and time
-        self._offset_m = np.zeros(n_axes)
-        self._vel: FloatArray | None = None
+        # (plain floats: per fix, three-element numpy operations would cost more than the sums)
+        self._offset_m = [0.0] * n_axes
+        self._vel: list[float] | None = None
         self._t_vel: float | None = None
-        self.vel_noise_sum = np.zeros(n_axes)  # sum of r_vel * dt (m^2/s)
+        self.vel_noise_sum = [0.0] * n_axes  # sum of r_vel * dt per axis (m^2/s)
         self.vel_noise_n = 0
 
     @property
@@ -228,29 +232,35 @@ class LagSums:
         With ``velocity_mps`` (axes,) the fix is motion-compensated by the dead-reckoned
         displacement; ``velocity_var`` (axes,) is the velocity rows' white variance.
         """
+        value: FloatArray | list[float]
         if velocity_mps is not None:
-            if math.isnan(float(np.dot(velocity_mps, velocity_mps))):
-                absent = np.isnan(velocity_mps)
-                if absent.all():  # no velocity at all: the displacement is unknown
-                    self.break_continuity()
-                    return
-                # an axis without a measured velocity (NMEA has no vertical one) is not
-                # compensated: its raw fixes are used, as for an antenna that keeps its
-                # height on that axis
-                velocity_mps = np.where(absent, 0.0, velocity_mps)
-                if velocity_var is not None:
-                    velocity_var = np.where(absent, 0.0, velocity_var)
+            # an axis without a measured velocity (NMEA has no vertical one) is not
+            # compensated: its raw fixes are used, as for an antenna that keeps its height
+            # on that axis
+            absent = [math.isnan(v) for v in velocity_mps.tolist()]
+            if all(absent):
+                self.break_continuity()  # no velocity at all: the displacement is unknown
+                return
+            vel = [0.0 if no else v for no, v in zip(absent, velocity_mps.tolist(), strict=True)]
             if self._t_vel is not None and t_s - self._t_vel > MAX_DEAD_RECKONING_STEP_S:
                 self.break_continuity()  # too long to integrate the velocity across
             if self._vel is not None and self._t_vel is not None:
-                dt = t_s - self._t_vel
-                self._offset_m += 0.5 * dt * (self._vel + velocity_mps)
+                half_dt = 0.5 * (t_s - self._t_vel)
+                self._offset_m = [
+                    o + half_dt * (a + b)
+                    for o, a, b in zip(self._offset_m, self._vel, vel, strict=True)
+                ]
                 if velocity_var is not None:
-                    self.vel_noise_sum += velocity_var * dt
+                    self.vel_noise_sum = [
+                        acc + (0.0 if no else w) * 2.0 * half_dt
+                        for acc, no, w in zip(
+                            self.vel_noise_sum, absent, velocity_var.tolist(), strict=True
+                        )
+                    ]
                     self.vel_noise_n += 1
-            self._vel = np.array(velocity_mps, dtype=np.float64)
+            self._vel = vel
             self._t_vel = t_s
-            value = position_m - self._offset_m
+            value = [p - o for p, o in zip(position_m.tolist(), self._offset_m, strict=True)]
         else:
             value = position_m
         if self._t0 is None:
@@ -268,7 +278,6 @@ class LagSums:
         if self.first_slot < 0:
             self.first_slot = slot
         self._push(value)
-        self.present += np.isfinite(value)
 
     def break_continuity(self, columns: slice | None = None) -> None:
         """No pair may straddle this point: dead reckoning lost (no velocity), or the antenna
@@ -286,7 +295,7 @@ class LagSums:
         self.flush()
         self._buf[:] = np.nan
 
-    def _push(self, value: FloatArray | None) -> None:
+    def _push(self, value: FloatArray | list[float] | None) -> None:
         row = self._buf[self._hist + self._pending]
         if value is None:
             row[:] = np.nan
@@ -303,6 +312,7 @@ class LagSums:
             return
         h = self._hist
         new = self._buf[h : h + n]
+        self.present += np.isfinite(new).sum(axis=0)
         if self._limit is not None:
             # gross outliers: a one-slot jump beyond JUMP_SIGMAS of the lag-1 spread (a gap
             # or a screened slot before a fix leaves it unscreened: NaN compares False)
@@ -313,12 +323,12 @@ class LagSums:
             if bad.any():
                 self.screened += int(bad.any(axis=1).sum())
                 new[bad] = np.nan
-        idx = h + np.arange(n)[:, None] - self.lags[None, :]
-        d = new[:, None, :] - self._buf[idx]
-        ok = np.isfinite(d)
-        d = np.where(ok, d, 0.0)
+        idx = self._pair_index[:n]
+        d = new[:, None, :] - self._buf[idx]  # (slots, lags, axes)
+        absent = np.isnan(d)
+        d[absent] = 0.0
         self.sums_m2 += np.einsum("ila,ila->la", d, d)
-        self.pairs += ok.sum(axis=0)
+        self.pairs += n - np.count_nonzero(absent, axis=0)
         if self.pairs[0].min() >= MIN_PAIRS:
             self._limit = JUMP_SIGMAS**2 * self.sums_m2[0] / self.pairs[0]
         self._buf[:h] = self._buf[n : n + h]
@@ -336,7 +346,7 @@ class LagSums:
         with np.errstate(invalid="ignore", divide="ignore"):
             gamma = np.where(self.pairs > 0, 0.5 * self.sums_m2 / self.pairs, np.nan)
         if self.vel_noise_n > 0:
-            density = self.vel_noise_sum / self.vel_noise_n  # mean r_vel * dt_fix (m^2/s)
+            density = np.asarray(self.vel_noise_sum) / self.vel_noise_n  # mean r_vel dt (m^2/s)
             gamma = gamma - 0.5 * density[None, :] * lags_s[:, None]
         return lags_s.astype(np.float64), gamma, self.pairs.copy()
 
@@ -350,7 +360,7 @@ class LagSums:
             "pairs": self.pairs.tolist(),
             "present": [int(v) for v in self.present],
             "span_s": self.span_s,
-            "vel_noise_sum": self.vel_noise_sum.tolist(),
+            "vel_noise_sum": list(self.vel_noise_sum),
             "vel_noise_n": self.vel_noise_n,
         }
 
@@ -372,10 +382,10 @@ class LagSums:
             raise ModelError(f"malformed lag-sum state: {exc}") from exc
         if not same or sums.shape != self.sums_m2.shape or pairs.shape != self.pairs.shape:
             raise ModelError("saved lag sums were made with another grid or lag set")
-        if vel_sum.shape != self.vel_noise_sum.shape or present.shape != self.present.shape:
+        if vel_sum.shape != (len(self.vel_noise_sum),) or present.shape != self.present.shape:
             raise ModelError("saved lag sums have another number of axes")
         self.sums_m2, self.pairs = sums, pairs
-        self.vel_noise_sum, self.vel_noise_n = vel_sum, vel_n
+        self.vel_noise_sum, self.vel_noise_n = vel_sum.tolist(), vel_n
         self.present = present
         self._span_before_s = span
 
@@ -410,6 +420,16 @@ def _wls(f: FloatArray, g: FloatArray, w: FloatArray) -> tuple[FloatArray, Float
     return sv2, s2, cost
 
 
+@functools.lru_cache(maxsize=4)
+def _beta_grid(lo_per_s: float, hi_per_s: float) -> tuple[FloatArray, FloatArray]:
+    """The search grid of beta (1/s) and its logarithm (read-only: shared between fits)."""
+    betas = np.geomspace(lo_per_s, hi_per_s, BETA_GRID_POINTS)
+    log_b = np.log(betas)
+    betas.setflags(write=False)
+    log_b.setflags(write=False)
+    return betas, log_b
+
+
 def fit_variogram(
     lags_s: FloatArray,
     gamma_m2: FloatArray,
@@ -424,9 +444,7 @@ def fit_variogram(
     FIT_BETA_TAU / beta (the guess, then the first pass's result) and FIT_SPAN_FRACTION of
     ``span_s`` enter; None when fewer than 4 usable lags or no positive sigma_u^2.
     """
-    lo, hi = beta_range_per_s
-    betas = np.geomspace(lo, hi, BETA_GRID_POINTS)
-    log_b = np.log(betas)
+    betas, log_b = _beta_grid(*beta_range_per_s)
     usable = np.isfinite(gamma_m2) & (pairs >= MIN_PAIRS)
     beta = beta_guess_per_s
     weights_from: tuple[float, float, float] | None = None

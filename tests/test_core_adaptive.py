@@ -219,6 +219,7 @@ def test_the_gate_does_not_starve_the_estimator_and_gaps_are_fine() -> None:
         fixes += 1
         dt_prev = 1.0
     assert af.bank.rejected > 100  # the bad prior's gate rejects many fixes ...
+    af.lag_sums.flush()
     assert af.lag_sums.present[:2].tolist() == [fixes] * 2  # ... the estimator saw every one
     assert af.fits >= 2 and af.swaps >= 1
     assert all(np.isfinite(af.bank.x))
