@@ -6,7 +6,8 @@ in-process on the stream of ``bench/latency.py`` (GGA + RMC + GST, 10 Hz): ``dec
 (:meth:`~markovgps.daemon.fix_filter.FixFilter.process`), ``tpv`` (``gpsd_json.tpv_object``
 with the filter's uncertainty: eph and sep included) and ``encode`` (``encode_line``). Two
 parts of ``filter`` are also timed alone on the same epoch: ``to_enu`` (the fix into the local
-frame) and ``to_geodetic`` (the smoothed position back).
+frame) and ``to_geodetic`` (the smoothed position back), in plain floats as the filter converts
+(``LocalFrame.enu_of`` / ``geodetic_of``).
 
 Each stage is timed twice in the same run: ``paced`` (one epoch every 100 ms, as live: the
 caches are cold each time) and ``hot`` (back to back, as micro-benchmarks run). Prints
@@ -58,10 +59,10 @@ def run(chunks: list[bytes], pause_s: float) -> tuple[dict[str, list[float]], fl
         frame = fix_filter.frame
         fix = smoothed.epoch
         if frame is not None and fix.lat_deg is not None and fix.lon_deg is not None:
-            frame.to_enu(fix.lat_deg, fix.lon_deg, fix.alt_hae_m or 0.0)
+            frame.enu_of(fix.lat_deg, fix.lon_deg, fix.alt_hae_m or 0.0)
         t3 = clock()
         if frame is not None:
-            frame.to_geodetic(1.0, 2.0, 0.5)
+            frame.geodetic_of(1.0, 2.0, 0.5)
         t4 = clock()
         tpv = gpsd_json.tpv_object(fix, device=DEVICE, uncertainty=smoothed.uncertainty)
         t5 = clock()
