@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -59,6 +60,7 @@ from .kalman import _fortran_transition, covariance_step
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
+InexactArray = NDArray[Any]  # float64 where every eigenvalue of M is real, else complex128
 IntArray = NDArray[np.intp]
 
 #: Shorter runs of identical epochs are stepped: the closed form's set-up costs about 40 steps.
@@ -86,17 +88,24 @@ class _AxisRiccati:
 
     ``lam_s`` (n,) are the stable eigenvalues of M, ``lam_u_inv`` (n,) the
     inverses of the unstable ones; ``vs1_t`` = V_s1^T, ``a1_t`` = (V_s2 + C
-    V_s1)^T and their constant parts ``vu1_t``, ``a2_t`` (n x n, complex), so
-    that P(j|j) solves (a1_t^T E + a2_t^T)^T P = (vs1_t^T E + vu1_t^T)^T.
+    V_s1)^T and the constant parts ``vu1_t`` = (V_u1 T)^T, ``a2_t`` = ((V_u2 + C
+    V_u1) T)^T (n x n, complex), so that P(j|j) = Zr^-1 Xr with
+    Zr = (T^T E^T) a1_t + a2_t and Xr = (T^T E^T) vs1_t + vu1_t.
+
+    T combines the columns of each conjugate pair of unstable eigenvectors
+    (x_p, x_q = conj x_p) into (x_p + x_q, i (x_p - x_q)): the columns of X and Z
+    come in the same conjugate pairs, so X T and Z T are real and the n x n
+    inverses are real ones (``pairs`` lists (p, q)).
     """
 
-    lam_s: ComplexArray
-    lam_u_inv: ComplexArray
-    G: ComplexArray
-    vs1_t: ComplexArray
-    vu1_t: ComplexArray
-    a1_t: ComplexArray
-    a2_t: ComplexArray
+    lam_s: InexactArray
+    lam_u_inv: InexactArray
+    G: InexactArray
+    vs1_t: InexactArray
+    vu1_t: InexactArray
+    a1_t: InexactArray
+    a2_t: InexactArray
+    pairs: tuple[tuple[int, int], ...]
     gain_of_cov: FloatArray  # H^T R^-1 (n x 2): K = P(j|j) H^T R^-1
     P_inf: FloatArray  # steady P(j|j)
     K_inf: FloatArray
@@ -113,16 +122,18 @@ class _AxisRiccati:
         M = np.block([[phi + q @ phi_inv_t @ C, q @ phi_inv_t], [phi_inv_t @ C, phi_inv_t]])
         lam_any, V_any = np.linalg.eig(M)  # real arrays when every eigenvalue is real
         order = np.argsort(np.abs(lam_any))
-        lam = np.asarray(lam_any[order], dtype=np.complex128)
-        V = np.asarray(V_any[:, order], dtype=np.complex128)
+        lam, V = lam_any[order], V_any[:, order]  # kept real when they are: 2-4x cheaper
         if not (abs(lam[n - 1]) < 1.0 - 1e-9 and abs(lam[n]) > 1.0 + 1e-9):
             return None  # a pole on the unit circle: no steady state to decay to
         if np.linalg.cond(V) > _MAX_CONDITION:
             return None
         c = np.linalg.solve(V, np.vstack([P_pred0, np.eye(n)]))
         try:
-            G = np.asarray(np.linalg.solve(c[n:].T, c[:n].T).T, dtype=np.complex128)  # c_s c_u^-1
+            G = np.linalg.solve(c[n:].T, c[:n].T).T  # c_s c_u^-1
         except np.linalg.LinAlgError:
+            return None
+        pairs = _conjugate_pairs(lam[n:])
+        if pairs is None:
             return None
         vs1, vu1 = V[:n, :n], V[:n, n:]
         a1 = V[n:, :n] + C @ vs1
@@ -130,19 +141,24 @@ class _AxisRiccati:
         P_inf = np.linalg.solve(a2.T, vu1.T).real  # E = 0
         P_inf = 0.5 * (P_inf + P_inf.T)
         return _AxisRiccati(
-            lam[:n], 1.0 / lam[n:], G, vs1.T, vu1.T, a1.T, a2.T, gain_of_cov, P_inf,
-            P_inf @ gain_of_cov,
+            lam[:n], 1.0 / lam[n:], G, vs1.T, _pair_rows(vu1.T, pairs, 0), a1.T,
+            _pair_rows(a2.T, pairs, 0), pairs, gain_of_cov, P_inf, P_inf @ gain_of_cov,
         )  # fmt: skip
 
     def filtered(self, j: IntArray) -> FloatArray:
         """P(j|j) (len(j), n, n) for run indices ``j``."""
         n = self.lam_s.shape[0]
-        jc = j[:, None].astype(np.complex128)
-        left = np.exp(jc * np.log(self.lam_u_inv))[:, :, None] * self.G.T  # (len, n, n)
-        e_t = (left * np.exp(jc * np.log(self.lam_s))[:, None, :]).reshape(-1, n)  # E(j)^T rows
-        x_t = (e_t @ self.vs1_t).reshape(-1, n, n) + self.vu1_t
-        z_t = (e_t @ self.a1_t).reshape(-1, n, n) + self.a2_t
-        return np.asarray(np.linalg.solve(z_t, x_t).real, dtype=np.float64)  # P^T = P
+        if np.iscomplexobj(self.lam_s):
+            jc = j[:, None].astype(np.complex128)
+            right, down = np.exp(jc * np.log(self.lam_s)), np.exp(jc * np.log(self.lam_u_inv))
+        else:
+            right, down = np.power(self.lam_s, j[:, None]), np.power(self.lam_u_inv, j[:, None])
+        left = _pair_rows(down[:, :, None] * self.G.T, self.pairs, 1)  # T^T, rows by pairs
+        e_t = (left * right[:, None, :]).reshape(-1, n)  # T^T E(j)^T, (len * n, n)
+        x_t = np.ascontiguousarray(((e_t @ self.vs1_t).reshape(-1, n, n) + self.vu1_t).real)
+        z_t = ((e_t @ self.a1_t).reshape(-1, n, n) + self.a2_t).real
+        P: FloatArray = _inverse(z_t) @ x_t  # P^T = P
+        return P
 
     def settle_index(self, length: int, rtol: float) -> int:
         """The first run index from which P(j|j) stays within ``rtol`` of the steady P (sampled).
@@ -183,6 +199,85 @@ class _AxisRiccati:
         return all(
             np.abs(want - got).max() <= _CHECK_RTOL * np.abs(want).max() for want, got in checks
         )
+
+
+def _conjugate_pairs(lam: InexactArray) -> tuple[tuple[int, int], ...] | None:
+    """Index pairs (p, q) of complex-conjugate eigenvalues (None if one lacks its partner)."""
+    pairs: list[tuple[int, int]] = []
+    taken: set[int] = set()
+    for p, value in enumerate(lam):
+        if p in taken or abs(value.imag) <= 1e-12 * abs(value):
+            continue
+        partners = [
+            q for q in range(p + 1, lam.size)
+            if q not in taken and abs(lam[q] - value.conjugate()) <= 1e-9 * abs(value)
+        ]  # fmt: skip
+        if not partners:
+            return None
+        pairs.append((p, partners[0]))
+        taken.update(pairs[-1])
+    return tuple(pairs)
+
+
+def _pair_rows(a: InexactArray, pairs: tuple[tuple[int, int], ...], axis: int) -> InexactArray:
+    """T^T a along ``axis``: rows p, q of each pair become (a_p + a_q, i (a_p - a_q))."""
+    if not pairs:
+        return a
+    out = np.array(a, dtype=np.complex128)
+    for p, q in pairs:
+        ap = np.take(a, p, axis=axis)
+        aq = np.take(a, q, axis=axis)
+        index: list[slice | int] = [slice(None)] * a.ndim
+        index[axis] = p
+        out[tuple(index)] = ap + aq
+        index[axis] = q
+        out[tuple(index)] = 1j * (ap - aq)
+    return out
+
+
+def _inverse(m: FloatArray) -> FloatArray:
+    """Inverses of a stack (L, n, n), by cofactors for n = 2 and 4 (one array operation per
+    term for the whole stack, where LAPACK costs a call per matrix), else LAPACK."""
+    n = m.shape[-1]
+    if n not in (2, 4):
+        return np.asarray(np.linalg.inv(m), dtype=np.float64)
+    a = np.ascontiguousarray(np.moveaxis(m, (1, 2), (0, 1)))  # (n, n, L): a[i, j] is a row
+    b = np.empty_like(a)
+    if n == 2:
+        det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+        b[0, 0], b[0, 1], b[1, 0], b[1, 1] = a[1, 1], -a[0, 1], -a[1, 0], a[0, 0]
+    else:  # Laplace expansion on the 2x2 minors of rows 0-1 (s) and rows 2-3 (c)
+        s0 = a[0, 0] * a[1, 1] - a[1, 0] * a[0, 1]
+        s1 = a[0, 0] * a[1, 2] - a[1, 0] * a[0, 2]
+        s2 = a[0, 0] * a[1, 3] - a[1, 0] * a[0, 3]
+        s3 = a[0, 1] * a[1, 2] - a[1, 1] * a[0, 2]
+        s4 = a[0, 1] * a[1, 3] - a[1, 1] * a[0, 3]
+        s5 = a[0, 2] * a[1, 3] - a[1, 2] * a[0, 3]
+        c5 = a[2, 2] * a[3, 3] - a[3, 2] * a[2, 3]
+        c4 = a[2, 1] * a[3, 3] - a[3, 1] * a[2, 3]
+        c3 = a[2, 1] * a[3, 2] - a[3, 1] * a[2, 2]
+        c2 = a[2, 0] * a[3, 3] - a[3, 0] * a[2, 3]
+        c1 = a[2, 0] * a[3, 2] - a[3, 0] * a[2, 2]
+        c0 = a[2, 0] * a[3, 1] - a[3, 0] * a[2, 1]
+        det = s0 * c5 - s1 * c4 + s2 * c3 + s3 * c2 - s4 * c1 + s5 * c0
+        b[0, 0] = a[1, 1] * c5 - a[1, 2] * c4 + a[1, 3] * c3
+        b[0, 1] = -a[0, 1] * c5 + a[0, 2] * c4 - a[0, 3] * c3
+        b[0, 2] = a[3, 1] * s5 - a[3, 2] * s4 + a[3, 3] * s3
+        b[0, 3] = -a[2, 1] * s5 + a[2, 2] * s4 - a[2, 3] * s3
+        b[1, 0] = -a[1, 0] * c5 + a[1, 2] * c2 - a[1, 3] * c1
+        b[1, 1] = a[0, 0] * c5 - a[0, 2] * c2 + a[0, 3] * c1
+        b[1, 2] = -a[3, 0] * s5 + a[3, 2] * s2 - a[3, 3] * s1
+        b[1, 3] = a[2, 0] * s5 - a[2, 2] * s2 + a[2, 3] * s1
+        b[2, 0] = a[1, 0] * c4 - a[1, 1] * c2 + a[1, 3] * c0
+        b[2, 1] = -a[0, 0] * c4 + a[0, 1] * c2 - a[0, 3] * c0
+        b[2, 2] = a[3, 0] * s4 - a[3, 1] * s2 + a[3, 3] * s0
+        b[2, 3] = -a[2, 0] * s4 + a[2, 1] * s2 - a[2, 3] * s0
+        b[3, 0] = -a[1, 0] * c3 + a[1, 1] * c1 - a[1, 2] * c0
+        b[3, 1] = a[0, 0] * c3 - a[0, 1] * c1 + a[0, 2] * c0
+        b[3, 2] = -a[3, 0] * s3 + a[3, 1] * s1 - a[3, 2] * s0
+        b[3, 3] = a[2, 0] * s3 - a[2, 1] * s1 + a[2, 2] * s0
+    b /= det
+    return np.ascontiguousarray(np.moveaxis(b, (0, 1), (1, 2)))
 
 
 def _affine_scan(A: FloatArray, b: FloatArray, x0: FloatArray) -> FloatArray:

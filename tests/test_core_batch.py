@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from markovgps.core.batch import _affine_scan, _AxisRiccati, filter_session
+from markovgps.core.batch import _affine_scan, _AxisRiccati, _inverse, filter_session
 from markovgps.core.comparison import SCENARIOS
 from markovgps.core.design import AxisDesign, BankDesign
 from markovgps.core.kalman import covariance_step, gain_schedule, run_schedule
@@ -61,6 +61,13 @@ def test_a_pole_on_the_unit_circle_has_no_closed_form() -> None:
     H = axis.measurement_matrix(QS.truth.velocity)
     _, P0 = axis.prior()
     assert _AxisRiccati.solve(phi, q, H, np.array([1.0, 0.01]), phi @ P0 @ phi.T + q) is None
+
+
+@pytest.mark.parametrize("n", [2, 3, 4])
+def test_stacked_inverses_equal_lapacks(n: int) -> None:
+    rng = np.random.default_rng(n)
+    m = rng.normal(size=(500, n, n)) + 3.0 * np.eye(n)
+    assert np.allclose(_inverse(m), np.linalg.inv(m), rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("length", [1, 2, 17, 1000])
