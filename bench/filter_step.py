@@ -115,7 +115,8 @@ def main() -> None:
     sc = SCENARIOS["quasi-static"]
     rng = np.random.default_rng(7)
     warm = 40_000
-    z_all = _session(warm + args.rounds * args.epochs, seed=7)
+    fixed_epochs = 10 * args.epochs  # the fixed-rate step is short: time ten times more
+    z_all = _session(warm + args.rounds * fixed_epochs, seed=7)
     # R as a receiver's GST would move it: +-20 % around the nominal white variances
     r_var = sc.white_var * rng.uniform(0.8, 1.2, size=(args.epochs, sc.truth.n_meas))
 
@@ -128,10 +129,11 @@ def main() -> None:
     fp, gen, fix = [], [], []
     ada: list[float] = []
     for i in range(args.rounds):
-        chunk = z_all[warm + i * args.epochs : warm + (i + 1) * args.epochs]
+        stretch = z_all[warm + i * fixed_epochs : warm + (i + 1) * fixed_epochs]
+        chunk = stretch[: args.epochs]
         fp.append(time_filterpy(chunk, r_var))
         gen.append(time_general(chunk, r_var))
-        fix.append(time_fixed(steady, chunk, sc.white_var))
+        fix.append(time_fixed(steady, stretch, sc.white_var))  # continues the warm-up's data
     t_fp, t_gen, t_fix = (statistics.median(v) for v in (fp, gen, fix))
 
     # self-calibration over a 3 h session (refits and the early re-filtering included),

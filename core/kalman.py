@@ -122,6 +122,17 @@ class StepReport(NamedTuple):
         return np.asarray(colour @ white, dtype=np.float64)
 
 
+def _blank_absent(v: FloatArray, st: _Steady) -> bool:
+    """Zero the rows ``st`` takes as absent in the product vector ``v``; False when one of
+    them holds a measurement (then the steady state does not apply)."""
+    N = st.z_slot.start
+    measured = False
+    for i in st.absent:
+        measured = measured or not math.isnan(v[N + i])
+        v[N + i] = 0.0
+    return not measured
+
+
 #: ``tuple.__new__(StepReport, (...))`` makes a StepReport without NamedTuple's Python-level
 #: ``__new__`` (0.3 us instead of 0.7 us, of the steady path's 4 us).
 _new_report = tuple.__new__
@@ -129,9 +140,11 @@ _new_report = tuple.__new__
 
 @dataclass(frozen=True, slots=True)
 class _Steady:
-    """The cached steady-state step for one (dt, R), all rows measured.
+    """The cached steady-state step for one (dt, R, set of measured rows).
 
-    ``step`` @ [x; z] = [(I - K H) Phi x + K z; 0; L^-1 (z - H Phi x)], L the
+    ``absent`` are the rows without a measurement (their H rows are zero, so
+    their gain is zero; z is set to 0 there before the product), ``dof`` the
+    measured count. ``step`` @ [x; z] = [(I - K H) Phi x + K z; 0; L^-1 (z - H Phi x)], L the
     Cholesky factor of S: one product gives the new state and the whitened
     innovation, whose square norm is the NIS. The zero rows leave a slot for
     the next epoch's z, so that the product is also the next one's input
@@ -140,6 +153,11 @@ class _Steady:
 
     dt_s: float
     r_bytes: bytes
+    absent: tuple[int, ...]
+    dof: int
+    z_slot: slice  # N .. N + m: where z goes in the product vector
+    dof_m: int  # m, the length of the whitened innovation
+    g_offset: int  # N + m: where it starts in the product
     step: FloatArray
     chol: FloatArray
     P: FloatArray
@@ -188,7 +206,9 @@ class KalmanBank:
         self.epochs = 0
         self.rejected = 0
         self.reinitialisations = 0
-        self._last_key: tuple[float, bytes] | None = None
+        self._last_key: tuple[float, bytes, bytes] | None = None
+        # H with the rows of an absent-measurement pattern zeroed, and the measured count
+        self._masked: dict[bytes, tuple[FloatArray, int]] = {}
         self._steady: _Steady | None = None
         self._steady_v = np.zeros(0)  # the steady path's product vector (see _Steady)
 
@@ -265,16 +285,17 @@ class KalmanBank:
         """
         st = self._steady
         if st is not None and dt_s == st.dt_s and r.tobytes() == st.r_bytes:
-            N, m = self._N, self._m
             v = self._steady_v  # the last product: [x; slot; L^-1 y]
-            v[N : N + m] = z
-            out = _dgemv(1.0, st.step, v)
-            nis: float = _ddot(out, out, m, N + m, 1, N + m, 1)  # |L^-1 y|^2, without a slice
-            if nis <= st.threshold:
-                self.epochs += 1
-                self._steady_v = out  # x is its head (the property): nothing is copied
-                return _new_report(StepReport, (nis, m, True, False, out, st.chol))
-            # NaN (a row is absent) or a gate rejection: take the general path
+            v[st.z_slot] = z
+            if not st.absent or _blank_absent(v, st):
+                out = _dgemv(1.0, st.step, v)
+                m, g0 = st.dof_m, st.g_offset
+                nis: float = _ddot(out, out, m, g0, 1, g0, 1)  # |L^-1 y|^2, without a slice
+                if nis <= st.threshold:
+                    self.epochs += 1
+                    self._steady_v = out  # x is its head (the property): nothing is copied
+                    return _new_report(StepReport, (nis, st.dof, True, False, out, st.chol))
+            # another row is absent (NaN) or present, or a gate rejection: the general path
             self._leave_steady()
         return self._step_general(dt_s, z, r)
 
@@ -300,14 +321,20 @@ class KalmanBank:
             P_pred = _dgemm(1.0, _dgemm(1.0, phi, self.P), phi, 1.0, q, 0, 1)
         else:
             phi, x_pred, P_pred = self._eye, self._x, self.P
-        H, rm, dof = self._H, r, self._m
-        up = self._update(x_pred, P_pred, H, z, r)
-        if up is None:  # NaN: some rows are absent (or the data are broken)
+        H, rm, dof, rows = self._H, r, self._m, b""
+        if math.isnan(_ddot(z, z)):  # some rows are absent: their H rows are zeroed
             active = ~np.isnan(z)
-            dof = int(np.count_nonzero(active))
-            H = np.asfortranarray(self._H * active[:, None])
+            rows = active.tobytes()
+            masked = self._masked.get(rows)
+            if masked is None:
+                if len(self._masked) >= self._cache_size:
+                    self._masked.pop(next(iter(self._masked)))
+                masked = (np.asfortranarray(self._H * active[:, None]), int(active.sum()))
+                self._masked[rows] = masked
+            H, dof = masked
             rm = np.where(active, r, _ABSENT_VAR)
-            up = self._update(x_pred, P_pred, H, np.where(active, z, 0.0), rm)
+            z = np.where(active, z, 0.0)
+        up = self._update(x_pred, P_pred, H, z, rm) if dof else None
         if up is None or not up[4] <= self._thresholds[dof]:
             nis = math.nan if up is None else up[4]
             y = np.zeros(self._m) if up is None else up[3]
@@ -330,14 +357,14 @@ class KalmanBank:
             P += P.T  # numpy buffers the overlapping operands
             P *= 0.5
             self._since_symmetrised = 0
-        key: tuple[float, bytes] | None = None
-        if dt_s > 0.0 and dof == self._m:
-            key = (dt_s, r.tobytes())
+        key: tuple[float, bytes, bytes] | None = None
+        if dt_s > 0.0:
+            key = (dt_s, r.tobytes(), rows)
             if key == self._last_key:
                 change = float(np.abs(P - self.P).max())
                 if change <= self.steady_rtol * float(np.abs(P).max()):
                     P = np.asfortranarray(0.5 * (P + P.T))
-                    self._enter_steady(dt_s, r, phi, KT.T, H, chol, P, x)
+                    self._enter_steady(dt_s, r, phi, KT.T, H, chol, P, x, dof)
                     return StepReport(nis, dof, True, reinit, y)
         self._x = x
         self.P = P
@@ -377,6 +404,7 @@ class KalmanBank:
         chol: FloatArray,
         P: FloatArray,
         x: FloatArray,
+        dof: int,
     ) -> None:
         N, m = self.design.n_states, self._m
         C = np.dot(H, phi)
@@ -388,7 +416,11 @@ class KalmanBank:
         big[N + m :, :N] = -np.dot(l_inv, C)
         big[N + m :, N:] = l_inv
         self.P = P
-        self._steady = _Steady(dt_s, r.tobytes(), big, chol, P, self._threshold(m))
+        absent = tuple(int(i) for i in np.flatnonzero(~H.any(axis=1)))
+        self._steady = _Steady(
+            dt_s, r.tobytes(), absent, dof, slice(N, N + m), m, N + m, big, chol, P,
+            self._threshold(dof),
+        )  # fmt: skip
         self._last_key = None
         self._steady_v = np.zeros(N + 2 * m)
         self._steady_v[:N] = x

@@ -82,6 +82,26 @@ def test_online_bank_equals_gain_schedule_and_steady_path_is_exact() -> None:
     assert np.allclose(bank.P, never_steady.P, rtol=1e-6)
 
 
+def test_steady_path_with_a_row_that_is_never_measured() -> None:
+    # NMEA has no vertical speed: one row is absent in every epoch; the steady path must
+    # still engage, equal the exact filter, and leave when that row does get a measurement
+    z = _sessions(QS, [8], epochs=40_000).z[0].copy()
+    z[:, 5] = np.nan
+    z[39_000, 5] = 0.0  # a receiver that reports a vertical speed once
+    bank = KalmanBank(QS.truth)
+    never_steady = KalmanBank(QS.truth, steady_rtol=0.0)
+    worst = 0.0
+    for k in range(z.shape[0]):
+        rep = bank.step(1.0, z[k], QS.white_var)
+        never_steady.step(1.0, z[k], QS.white_var)
+        assert rep.dof == (6 if k == 39_000 else 5)
+        if k == 38_999:
+            assert bank.steady and np.isfinite(rep.nis)
+        worst = max(worst, float(np.max(np.abs(bank.x - never_steady.x))))
+    assert not never_steady.steady and bank.rejected == never_steady.rejected == 0
+    assert worst < 1e-4
+
+
 def test_matched_filter_covariance_analysis_reproduces_its_own_p() -> None:
     truth = QS.truth
     dt = np.ones(QS.epochs)
