@@ -13,6 +13,7 @@ import subprocess
 import threading
 import time
 import tty
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -120,12 +121,10 @@ def _last_tpv_per_time(chk: Path) -> dict[str, dict[str, Any]]:
     return last
 
 
-def test_epochs_from_a_real_gpsd(tmp_path: Path, gpsd_testdata: Path) -> None:
-    log_path = gpsd_testdata / "trimble" / "nmea-rtk.log"
-    raw = log_path.read_bytes()
-    body = raw[raw.index(b"\n$") + 1 :]
-    expected = _last_tpv_per_time(log_path.with_name(log_path.name + ".chk"))
-    with real_gpsd(tmp_path) as (port, master):
+def _epochs_through_gpsd(workdir: Path, body: bytes, last_time: str) -> list[Epoch]:
+    """Feed a log's sentences to a private gpsd through a pty; our GpsdSource's epochs."""
+    workdir.mkdir()
+    with real_gpsd(workdir) as (port, master):
         states: list[bool] = []
         source = open_source(
             f"gpsd://127.0.0.1:{port}",
@@ -157,7 +156,6 @@ def test_epochs_from_a_real_gpsd(tmp_path: Path, gpsd_testdata: Path) -> None:
             writer = threading.Thread(target=feed)
             writer.start()
             end_s = time.monotonic() + DEADLINE_S
-            last_time = max(expected)
             while time.monotonic() < end_s:
                 epoch = source.read(0.5)
                 if epoch is not None:
@@ -168,6 +166,25 @@ def test_epochs_from_a_real_gpsd(tmp_path: Path, gpsd_testdata: Path) -> None:
             stop.set()
             writer.join()
         assert states[0] is True
+    return epochs
+
+
+def test_epochs_from_a_real_gpsd(tmp_path: Path, gpsd_testdata: Path) -> None:
+    log_path = gpsd_testdata / "trimble" / "nmea-rtk.log"
+    raw = log_path.read_bytes()
+    body = raw[raw.index(b"\n$") + 1 :]
+    expected = _last_tpv_per_time(log_path.with_name(log_path.name + ".chk"))
+    epochs = _epochs_through_gpsd(tmp_path / "first", body, max(expected))
+    if not epochs:
+        # once in a CI run a fresh gpsd delivered nothing within the deadline (its log below
+        # says what it did); a second gpsd is a fair retry of the external daemon's start-up,
+        # and a fault of ours fails both
+        first_err = (tmp_path / "first" / "gpsd.err").read_text(errors="replace")[-2000:]
+        warnings.warn(
+            f"gpsd delivered no epoch; retrying once. gpsd said: {first_err}", stacklevel=1
+        )
+        epochs = _epochs_through_gpsd(tmp_path / "second", body, max(expected))
+    gpsd_err = max(tmp_path.glob("*/gpsd.err")).read_text(errors="replace")[-2000:]
     timed = [e for e in epochs if e.time_s is not None]
     assert len({e.time_s for e in timed}) == len(timed)  # one epoch per receiver time tag
     matched = 0
@@ -182,7 +199,6 @@ def test_epochs_from_a_real_gpsd(tmp_path: Path, gpsd_testdata: Path) -> None:
         assert epoch.lon_deg == pytest.approx(tpv["lon"], abs=1e-9)
         assert epoch.alt_hae_m == pytest.approx(tpv["altHAE"], abs=1e-3)
     stamps = [time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(e.time_s or 0)) for e in timed]
-    gpsd_err = (tmp_path / "gpsd.err").read_text(errors="replace")[-2000:]
     assert matched >= 0.9 * len(expected), (
         f"{len(epochs)} epochs ({len(timed)} timed: {stamps[:3]} .. {stamps[-3:]}), "
         f"expected {min(expected)} .. {max(expected)}; gpsd said: {gpsd_err}"
