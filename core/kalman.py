@@ -24,12 +24,13 @@ Two ways to run it:
   product for the gate).
 * :func:`gain_schedule` + :func:`run_schedule` - the gains do not depend on the
   data, so for a known sequence of dt and R they are computed once and applied
-  to any number of data sets at once (simulation, recorded sessions).
+  to any number of data sets at once (simulation, recorded sessions, the
+  smoother). Runs of identical epochs take the closed form of
+  :mod:`markovgps.core.riccati`, the rest exact steps.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -44,54 +45,23 @@ from scipy.linalg.lapack import dposv as _dposv
 from .chi2 import chi2_quantile
 from .design import BankDesign
 from .errors import ModelError
+from .riccati import bank_run_covariances, covariance_step, run_ends
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 #: Placeholder variance of a measurement row that is absent (its H row is zero).
 _ABSENT_VAR = 1.0
+#: Runs of identical epochs at least this long get their covariances in closed form.
+_MIN_CLOSED_RUN = 64
 #: The Joseph update is symmetric up to rounding; it is re-symmetrised this often.
 _SYMMETRISE_EVERY = 16
-
-
-def covariance_step(
-    phi: FloatArray, q: FloatArray, P: FloatArray, H: FloatArray, r: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """One step of the covariance recursion alone: (K, P_pred, P_filt).
-
-    The Riccati part of :meth:`KalmanBank.step` (Joseph form), for gain
-    schedules and the batch path; ``H`` with zero rows for absent measurements
-    and their placeholder variances in ``r``. Direct BLAS calls, as in
-    :meth:`KalmanBank.step`: at this size a call's overhead is the cost (and
-    positional arguments: keywords cost the f2py wrappers about 0.4 us a call).
-    """
-    P_pred = _dgemm(1.0, _dgemm(1.0, phi, P), phi, 1.0, q, 0, 1)  # beta, c, trans_a, trans_b
-    HP = _dgemm(1.0, H, P_pred)  # = (P_pred H^T)^T
-    S = _dgemm(1.0, HP, H, 0.0, None, 0, 1)
-    S.ravel(order="K")[:: S.shape[0] + 1] += r  # the diagonal, through a view in memory order
-    _, KT, info = _dposv(S, HP, 1, 1)  # lower, overwrite_a
-    if info != 0:
-        raise ModelError(f"innovation covariance is not positive definite (dposv info={info})")
-    ikh = _dgemm(-1.0, KT, H, 1.0, _eye_f(P.shape[0]), 1)
-    krk = _dgemm(1.0, KT * r[:, None], KT, 0.0, None, 1)
-    P_filt = _dgemm(1.0, _dgemm(1.0, ikh, P_pred), ikh, 1.0, krk, 0, 1, 1)
-    P_filt += P_filt.T
-    P_filt *= 0.5
-    return KT.T, P_pred, P_filt
 
 
 def _fortran_transition(design: BankDesign, dt_s: float) -> tuple[FloatArray, FloatArray]:
     """(Phi, Q) of ``design`` over ``dt_s`` in Fortran order (for the BLAS calls)."""
     phi, q = design.transition(dt_s)
     return np.asfortranarray(phi), np.asfortranarray(q)
-
-
-@functools.lru_cache(maxsize=8)
-def _eye_f(n: int) -> FloatArray:
-    """A read-only n x n identity in Fortran order."""
-    eye = np.eye(n, order="F")
-    eye.setflags(write=False)
-    return eye
 
 
 class StepReport(NamedTuple):
@@ -156,8 +126,7 @@ class _Steady:
     absent: tuple[int, ...]
     dof: int
     z_slot: slice  # N .. N + m: where z goes in the product vector
-    dof_m: int  # m, the length of the whitened innovation
-    g_offset: int  # N + m: where it starts in the product
+    g_window: tuple[int, int, int, int, int]  # ddot's (n, offx, incx, offy, incy): L^-1 y
     step: FloatArray
     chol: FloatArray
     P: FloatArray
@@ -289,8 +258,7 @@ class KalmanBank:
             v[st.z_slot] = z
             if not st.absent or _blank_absent(v, st):
                 out = _dgemv(1.0, st.step, v)
-                m, g0 = st.dof_m, st.g_offset
-                nis: float = _ddot(out, out, m, g0, 1, g0, 1)  # |L^-1 y|^2, without a slice
+                nis: float = _ddot(out, out, *st.g_window)  # |L^-1 y|^2, without a slice
                 if nis <= st.threshold:
                     self.epochs += 1
                     self._steady_v = out  # x is its head (the property): nothing is copied
@@ -418,8 +386,8 @@ class KalmanBank:
         self.P = P
         absent = tuple(int(i) for i in np.flatnonzero(~H.any(axis=1)))
         self._steady = _Steady(
-            dt_s, r.tobytes(), absent, dof, slice(N, N + m), m, N + m, big, chol, P,
-            self._threshold(dof),
+            dt_s, r.tobytes(), absent, dof, slice(N, N + m), (m, N + m, 1, N + m, 1), big,
+            chol, P, self._threshold(dof),
         )  # fmt: skip
         self._last_key = None
         self._steady_v = np.zeros(N + 2 * m)
@@ -496,7 +464,10 @@ def gain_schedule(
     """Run the covariance recursion for epochs with intervals ``dt_s`` (T,) and variances ``r``.
 
     ``dt_s[0]`` is ignored (epoch 0 starts from the prior); ``r`` is (m,) or
-    (T, m); ``active`` (T, m) marks measured rows (all when ``None``).
+    (T, m); ``active`` (T, m) marks measured rows (all when ``None``). A run of at
+    least ``_MIN_CLOSED_RUN`` identical epochs (dt, R, all rows) is computed at once
+    (:func:`~markovgps.core.riccati.bank_run_covariances`), the other epochs by
+    :func:`~markovgps.core.riccati.covariance_step`.
     """
     T = int(dt_s.shape[0])
     if T == 0:
@@ -514,7 +485,10 @@ def gain_schedule(
     no_noise = np.zeros((N, N))
     last_rows: tuple[bytes, bytes] | None = None
     Hm = rm = H
-    for k in range(T):
+    full: NDArray[np.bool_] = np.asarray(act.all(axis=1))
+    run_end = run_ends(np.asarray(dt_s, dtype=np.float64), r_t, full)
+    k = 0
+    while k < T:
         if k == 0:
             phi, q = np.eye(N), no_noise
         else:
@@ -522,6 +496,15 @@ def gain_schedule(
             if key not in transitions:
                 transitions[key] = _fortran_transition(design, key)
             phi, q = transitions[key]
+            end = int(run_end[k])
+            if key > 0.0 and full[k] and end - k >= _MIN_CLOSED_RUN:
+                run = bank_run_covariances(design, phi, q, r_t[k], P, end - k)
+                if run is not None:  # the whole run at once (core/riccati.py)
+                    Ks[k:end], P_pred[k:end], P_filt[k:end] = run
+                    phis[k:end] = phi
+                    P = P_filt[end - 1]
+                    k = end
+                    continue
         rows = (act[k].tobytes(), r_t[k].tobytes())
         if rows != last_rows:
             Hm = np.asfortranarray(H * act[k][:, None])
@@ -529,6 +512,7 @@ def gain_schedule(
             last_rows = rows
         K, Pp, P = covariance_step(phi, q, P, Hm, rm)
         phis[k], Ks[k], P_pred[k], P_filt[k] = phi, K, Pp, P
+        k += 1
     return GainSchedule(design, phis, Ks, P_pred, P_filt, act, x0)
 
 

@@ -6,11 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from markovgps.core.batch import _affine_scan, _AxisRiccati, _inverse, filter_session
+from markovgps.core.batch import _affine_scan, filter_session
 from markovgps.core.comparison import SCENARIOS
 from markovgps.core.design import AxisDesign, BankDesign
-from markovgps.core.kalman import covariance_step, gain_schedule, run_schedule
+from markovgps.core.kalman import gain_schedule, run_schedule
 from markovgps.core.models import ErrorModel, VehicleModel
+from markovgps.core.riccati import AxisRiccati, _inverse, covariance_step
 from markovgps.core.simulation import simulate, truth_prior_covariance
 
 QS = SCENARIOS["quasi-static"]
@@ -38,7 +39,7 @@ def test_closed_form_covariance_equals_exact_steps(scenario, dt_s: float) -> Non
     r = scenario.white_var[4:6]
     _, P0 = axis.prior()
     P_pred0 = phi @ P0 @ phi.T + q
-    ric = _AxisRiccati.solve(phi, q, H, r, P_pred0)
+    ric = AxisRiccati.solve(phi, q, H, r, P_pred0)
     assert ric is not None
     steps = 3000
     closed = ric.filtered(np.arange(steps))
@@ -60,7 +61,7 @@ def test_a_pole_on_the_unit_circle_has_no_closed_form() -> None:
     phi, q = axis.transition(1.0)
     H = axis.measurement_matrix(QS.truth.velocity)
     _, P0 = axis.prior()
-    assert _AxisRiccati.solve(phi, q, H, np.array([1.0, 0.01]), phi @ P0 @ phi.T + q) is None
+    assert AxisRiccati.solve(phi, q, H, np.array([1.0, 0.01]), phi @ P0 @ phi.T + q) is None
 
 
 @pytest.mark.parametrize("n", [2, 3, 4])
@@ -116,3 +117,33 @@ def test_gaps_missing_rows_and_a_static_model() -> None:
     _, x_filt = run_schedule(sched, z[:600])
     assert est.steady_epochs == 0
     assert np.allclose(est.x, x_filt, rtol=1e-9, atol=1e-9)
+
+
+def test_gain_schedule_runs_equal_exact_steps() -> None:
+    # runs of identical epochs take the closed form in gain_schedule: against plain steps,
+    # across a gap, a change of R and absent rows
+    T = 3000
+    dt = np.ones(T)
+    dt[1500] = 7.0
+    r = np.tile(QS.white_var, (T, 1))
+    r[2000:] *= 1.5
+    active = np.ones((T, 6), dtype=bool)
+    active[2500:2600, 5] = False
+    sched = gain_schedule(QS.truth, dt, r, active)
+    _, P = QS.truth.prior()
+    H = QS.truth.H
+    worst = 0.0
+    for k in range(T):
+        phi, q = (np.eye(12), np.zeros((12, 12))) if k == 0 else QS.truth.transition(dt[k])
+        Hk = np.asfortranarray(H * active[k][:, None])
+        rk = np.where(active[k], r[k], 1.0)
+        K, Pp, P = covariance_step(np.asfortranarray(phi), np.asfortranarray(q), P, Hk, rk)
+        for got, want in ((sched.K[k], K), (sched.P_pred[k], Pp), (sched.P_filt[k], P)):
+            worst = max(worst, float(np.abs(got - want).max() / np.abs(want).max()))
+    assert worst < 1e-8
+
+
+def test_one_epoch_sessions() -> None:
+    z = np.zeros((1, 6))
+    assert gain_schedule(QS.truth, np.ones(1), QS.white_var).epochs == 1
+    assert filter_session(QS.truth, np.ones(1), z, QS.white_var).x.shape == (1, 12)
