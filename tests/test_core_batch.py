@@ -5,29 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_core_filters import QS, VD, _sessions
 
 from markovgps.core.batch import _affine_scan, filter_session
-from markovgps.core.comparison import SCENARIOS
 from markovgps.core.design import AxisDesign, BankDesign
 from markovgps.core.kalman import gain_schedule, run_schedule
 from markovgps.core.models import ErrorModel, VehicleModel
 from markovgps.core.riccati import AxisRiccati, _inverse, covariance_step
-from markovgps.core.simulation import simulate, truth_prior_covariance
-
-QS = SCENARIOS["quasi-static"]
-VD = SCENARIOS["vehicle-doppler"]
-
-
-def _sessions(scenario, seed, epochs):  # type: ignore[no-untyped-def]
-    truth = scenario.truth
-    return simulate(
-        truth,
-        initial_covariance=truth_prior_covariance(truth, 100.0),
-        white_var=scenario.white_var,
-        dt_s=1.0,
-        epochs=epochs,
-        seeds=[seed],
-    )
 
 
 @pytest.mark.parametrize("scenario", [QS, VD], ids=lambda s: s.name)
@@ -86,7 +70,7 @@ def test_the_two_level_scan_equals_stepping(length: int) -> None:
 
 
 def test_a_day_equals_the_exact_filter() -> None:
-    z = _sessions(VD, 19, 30_000).z[0]
+    z = _sessions(VD, [19], epochs=30_000).z[0]
     sched = gain_schedule(VD.truth, np.ones(z.shape[0]), VD.white_var)
     _, x_filt = run_schedule(sched, z)
     est = filter_session(VD.truth, np.ones(z.shape[0]), z, VD.white_var)
@@ -99,7 +83,7 @@ def test_a_day_equals_the_exact_filter() -> None:
 
 
 def test_gaps_missing_rows_and_a_static_model() -> None:
-    z = _sessions(QS, 21, 5000).z[0].copy()
+    z = _sessions(QS, [21], epochs=5000).z[0].copy()
     dt = np.ones(5000)
     dt[2500] = 30.0
     z[3000:3010, 1::2] = np.nan
