@@ -79,7 +79,7 @@ class StepReport(NamedTuple):
     dof: int
     accepted: bool
     reinitialised: bool
-    raw_innovation: FloatArray  # y; on the steady path [x; L^-1 y] (then colour = L)
+    raw_innovation: FloatArray  # y; on the steady path the product, ending in L^-1 y (colour L)
     colour: FloatArray | None = None
 
     @property
@@ -104,7 +104,7 @@ def _blank_absent(v: FloatArray, st: _Steady) -> bool:
 
 
 #: ``tuple.__new__(StepReport, (...))`` makes a StepReport without NamedTuple's Python-level
-#: ``__new__`` (0.3 us instead of 0.7 us, of the steady path's 4 us).
+#: ``__new__`` (0.3 us instead of 0.7 us, of the steady path's 2-3 us).
 _new_report = tuple.__new__
 
 
