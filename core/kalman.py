@@ -302,7 +302,11 @@ class KalmanBank:
             H, dof = masked
             rm = np.where(active, r, _ABSENT_VAR)
             z = np.where(active, z, 0.0)
-        up = self._update(x_pred, P_pred, H, z, rm) if dof else None
+        if dof == 0:  # nothing measured: the prediction is the estimate
+            self._x, self.P = x_pred, P_pred
+            self._last_key = None
+            return StepReport(0.0, 0, True, reinit, np.zeros(self._m))
+        up = self._update(x_pred, P_pred, H, z, rm)
         if up is None or not up[4] <= self._thresholds[dof]:
             nis = math.nan if up is None else up[4]
             y = np.zeros(self._m) if up is None else up[3]

@@ -190,11 +190,12 @@ def test_gate_rejects_and_counts_an_outlier() -> None:
             zk[0] += 500.0  # a 500 m jump on the east position
             rep = gated.step(1.0, zk, QS.white_var)
             assert not rep.accepted and rep.nis > 100.0
-            skipped.step(1.0, np.full(6, np.nan), QS.white_var)
+            nothing = skipped.step(1.0, np.full(6, np.nan), QS.white_var)
+            assert nothing.accepted and nothing.dof == 0  # no data is not a gate rejection
         else:
             assert gated.step(1.0, zk, QS.white_var).accepted
             skipped.step(1.0, zk, QS.white_var)
-    assert gated.rejected == 1
+    assert gated.rejected == 1 and skipped.rejected == 0
     assert np.allclose(gated.x, skipped.x, atol=1e-9)  # rejected = predicted only, like no data
 
 
