@@ -97,7 +97,7 @@ class AxisRiccati:
     ``lam_s`` (n,) are the stable eigenvalues of M, ``lam_u_inv`` (n,) the
     inverses of the unstable ones; ``vs1_t`` = V_s1^T, ``a1_t`` = (V_s2 + C
     V_s1)^T and the constant parts ``vu1_t`` = (V_u1 T)^T, ``a2_t`` = ((V_u2 + C
-    V_u1) T)^T (n x n, complex), so that P(j|j) = Zr^-1 Xr with
+    V_u1) T)^T (n x n; complex where M has complex eigenvalues), so that P(j|j) = Zr^-1 Xr with
     Zr = (T^T E^T) a1_t + a2_t and Xr = (T^T E^T) vs1_t + vu1_t.
 
     T combines the columns of each conjugate pair of unstable eigenvectors
