@@ -30,7 +30,6 @@ from markovgps.core.comparison import SCENARIOS
 from markovgps.core.design import AxisDesign, BankDesign
 from markovgps.core.kalman import KalmanBank
 from markovgps.core.models import ErrorModel
-from markovgps.core.simulation import simulate, truth_prior_covariance
 
 GATE = 0.9999
 
@@ -63,15 +62,7 @@ def main() -> None:
     sc = SCENARIOS["quasi-static"]
     truth = sc.truth
     T = round(args.hours * 3600)
-    sims = simulate(
-        truth,
-        initial_covariance=truth_prior_covariance(truth, 100.0),
-        white_var=sc.white_var,
-        dt_s=1.0,
-        epochs=T,
-        seeds=[7],
-    )
-    z = np.asarray(sims.z[0])
+    z = np.asarray(sc.sessions([7], T).z[0])
     r = sc.white_var
     prior = BankDesign(
         tuple(AxisDesign(ax.vehicle, ErrorModel(0.005, 100.0)) for ax in truth.axes),

@@ -39,23 +39,12 @@ from markovgps.core.comparison import SCENARIOS
 from markovgps.core.design import AxisDesign, BankDesign
 from markovgps.core.kalman import KalmanBank
 from markovgps.core.models import ErrorModel
-from markovgps.core.simulation import simulate, truth_prior_covariance
 
 GATE = 0.9999
 
 
 def _session(epochs: int, seed: int) -> np.ndarray:
-    sc = SCENARIOS["quasi-static"]
-    truth = sc.truth
-    sims = simulate(
-        truth,
-        initial_covariance=truth_prior_covariance(truth, 100.0),
-        white_var=sc.white_var,
-        dt_s=1.0,
-        epochs=epochs,
-        seeds=[seed],
-    )
-    return np.asarray(sims.z[0])
+    return np.asarray(SCENARIOS["quasi-static"].sessions([seed], epochs).z[0])
 
 
 def time_filterpy(z: np.ndarray, r: np.ndarray) -> float:

@@ -37,7 +37,7 @@ from .design import AxisDesign, BankDesign, VelocityModel
 from .errors import ModelError
 from .kalman import GainSchedule, gain_schedule, run_schedule
 from .models import ErrorModel, VehicleModel
-from .simulation import simulate, truth_prior_covariance
+from .simulation import SimulatedSessions, simulate, truth_prior_covariance
 from .smoother import smooth, smoother_gains
 
 FloatArray = NDArray[np.float64]
@@ -78,6 +78,19 @@ class Scenario:
     def white_var(self) -> FloatArray:
         """White-noise variances per measurement row (m,)."""
         return np.tile([self.sigma_p_m**2, self.sigma_v_mps**2], len(self.errors))
+
+    def sessions(self, seeds: Sequence[int], epochs: int | None = None) -> SimulatedSessions:
+        """Seeded simulated sessions of this scenario: its truth, its prior on the truth,
+        its white noise and dt, ``epochs`` epochs (the scenario's own when None)."""
+        truth = self.truth
+        return simulate(
+            truth,
+            initial_covariance=truth_prior_covariance(truth, self.initial_position_sigma_m),
+            white_var=self.white_var,
+            dt_s=self.dt_s,
+            epochs=self.epochs if epochs is None else epochs,
+            seeds=seeds,
+        )
 
     def designer_standard_var(self) -> FloatArray:
         """The standard filter's R: total error variance per row (m,)."""
@@ -224,14 +237,7 @@ def compare(
     per_seed_nees: dict[str, list[FloatArray]] = {f: [] for f in FILTERS}
     traces: dict[str, FloatArray] = {}
     for start in range(0, len(seeds), chunk):
-        sims = simulate(
-            truth,
-            initial_covariance=P0,
-            white_var=scenario.white_var,
-            dt_s=scenario.dt_s,
-            epochs=T,
-            seeds=seeds[start : start + chunk],
-        )
+        sims = scenario.sessions(seeds[start : start + chunk], T)
         x_true = sims.true_position_m(truth)
         errors: dict[str, FloatArray] = {"raw": sims.z[..., 0::2] - x_true}
         variances: dict[str, FloatArray] = {}

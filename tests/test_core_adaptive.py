@@ -29,30 +29,18 @@ from markovgps.core.adaptive_study import (
     run_study,
     study_json,
 )
-from markovgps.core.comparison import SCENARIOS
+from markovgps.core.comparison import SCENARIOS, Scenario
 from markovgps.core.design import AxisDesign, BankDesign, VelocityModel
 from markovgps.core.errors import ModelError
 from markovgps.core.kalman import gain_schedule
 from markovgps.core.models import ErrorModel
-from markovgps.core.simulation import simulate, truth_prior_covariance
 
 QS = SCENARIOS["quasi-static"]
 VD = SCENARIOS["vehicle-doppler"]
 
 
-def _sessions(scenario: object, epochs: int, seeds: list[int]) -> np.ndarray:
-    sc = scenario
-    assert hasattr(sc, "truth")
-    truth = sc.truth
-    sims = simulate(
-        truth,
-        initial_covariance=truth_prior_covariance(truth, 100.0),
-        white_var=sc.white_var,
-        dt_s=sc.dt_s,
-        epochs=epochs,
-        seeds=seeds,
-    )
-    return np.asarray(sims.z)
+def _sessions(scenario: Scenario, epochs: int, seeds: list[int]) -> np.ndarray:
+    return np.asarray(scenario.sessions(seeds, epochs).z)
 
 
 def _prior(scenario: object, beta: float, sigma: float) -> BankDesign:

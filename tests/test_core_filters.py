@@ -12,7 +12,7 @@ from markovgps.core.covariance_analysis import position_error_variance
 from markovgps.core.design import AxisDesign, BankDesign, VelocityModel
 from markovgps.core.kalman import KalmanBank, gain_schedule, run_schedule
 from markovgps.core.models import ErrorModel, VehicleModel
-from markovgps.core.simulation import simulate, truth_prior_covariance
+from markovgps.core.simulation import truth_prior_covariance
 from markovgps.core.smoother import smooth, smoother_gains
 
 QS = SCENARIOS["quasi-static"]
@@ -20,15 +20,7 @@ VD = SCENARIOS["vehicle-doppler"]
 
 
 def _sessions(scenario, seeds, epochs=None):  # type: ignore[no-untyped-def]
-    truth = scenario.truth
-    return simulate(
-        truth,
-        initial_covariance=truth_prior_covariance(truth, 100.0),
-        white_var=scenario.white_var,
-        dt_s=scenario.dt_s,
-        epochs=epochs or scenario.epochs,
-        seeds=seeds,
-    )
+    return scenario.sessions(seeds, epochs)
 
 
 @pytest.mark.parametrize("scenario", [QS, VD], ids=lambda s: s.name)
