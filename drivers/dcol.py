@@ -50,6 +50,7 @@ import math
 import struct
 
 from markovgps.core.errors import ProtocolError
+from markovgps.core.gnss.types import GpsEphemeris, IonUtc
 
 from . import rt17
 from .dcol_pages import PageAssembler
@@ -58,8 +59,6 @@ from .gpstime import GPS_EPOCH_UNIX_S, SECONDS_PER_WEEK, gps_to_unix_s, leap_sec
 from .gsof import GsofMessage, gsof_to_epoch, parse_gsof
 from .trimble_records import (
     DcolCounters,
-    GpsEphemeris,
-    IonUtc,
     PositionRecord11,
     RawMeasurementEpoch,
 )

@@ -19,10 +19,11 @@ import struct
 from collections.abc import Sequence
 
 from markovgps.core.errors import ProtocolError
+from markovgps.core.gnss.types import GpsEphemeris, IonUtc
 
 from .epoch import Dops
 from .gsof import GsofCurrentTime, GsofPositionTime, GsofSigma, GsofVelocity
-from .trimble_records import GpsEphemeris, IonUtc, PositionRecord11, SvMeasurement
+from .trimble_records import PositionRecord11, SvMeasurement
 
 STX = 0x02
 ETX = 0x03

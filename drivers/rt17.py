@@ -50,8 +50,9 @@ import struct
 from dataclasses import dataclass
 
 from markovgps.core.errors import ProtocolError
+from markovgps.core.gnss.types import GpsEphemeris, IonUtc
 
-from .trimble_records import GpsEphemeris, IonUtc, PositionRecord11, SvMeasurement
+from .trimble_records import PositionRecord11, SvMeasurement
 
 RIF_CONCISE = 0x01
 RIF_ENHANCED = 0x02

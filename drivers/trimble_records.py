@@ -9,10 +9,11 @@ frozen values below:
 * :class:`PositionRecord11`: 0x57 record type 1, kept as its own value so that
   the encoder and the decoder share one description (the decoder turns it into
   an Epoch).
-* :class:`GpsEphemeris`: 0x55 subtype 1; angles in radians (converted from the
-  semicircles Trimble sends; Cuc/Cus/Cic/Cis also arrive in semicircles, unlike
-  ICD-GPS-200, and are converted the same way).
-* :class:`IonUtc`: 0x55 subtype 3, Klobuchar and GPS-UTC parameters as broadcast.
+* 0x55 subtypes 1 and 3 (GPS ephemeris, ION/UTC) are decoded into core's
+  :class:`~markovgps.core.gnss.types.GpsEphemeris` and
+  :class:`~markovgps.core.gnss.types.IonUtc`: positioning needs them whatever the
+  receiver format. Trimble sends angles (Cuc/Cus/Cic/Cis too, unlike IS-GPS-200) in
+  semicircles; the decoder converts them to radians.
 
 Units are in the field names. Carrier phase is kept with the sign Trimble sends
 (RTKLIB ``rt17.c`` negates it to get the RINEX convention; so does
@@ -134,91 +135,6 @@ class PositionRecord11:
     gps_tow_ms: int
     flags: int
     prns: tuple[tuple[int, int], ...]
-
-
-@dataclass(frozen=True, slots=True)
-class GpsEphemeris:
-    """0x55 subtype 1: one GPS satellite's broadcast ephemeris, in ICD-GPS-200 units.
-
-    Angles and their rates are radians (Trimble sends semicircles; converted x pi).
-    ``week`` is the ephemeris week as sent, ``tow_s`` the transmission time of
-    week. ``flags`` is the raw 32-bit word; the decoded bits follow it.
-    """
-
-    prn: int
-    week: int
-    iodc: int
-    iode: int
-    tow_s: int
-    toc_s: int
-    toe_s: int
-    tgd_s: float
-    af2_s_per_s2: float
-    af1_s_per_s: float
-    af0_s: float
-    crs_m: float
-    delta_n_rad_per_s: float
-    m0_rad: float
-    cuc_rad: float
-    eccentricity: float
-    cus_rad: float
-    sqrt_a_sqrt_m: float
-    cic_rad: float
-    omega0_rad: float
-    cis_rad: float
-    i0_rad: float
-    crc_m: float
-    omega_rad: float
-    omega_dot_rad_per_s: float
-    idot_rad_per_s: float
-    flags: int
-
-    @property
-    def l2_p_data_flag(self) -> int:
-        """Flags bit 0: the L2 P-code data flag (subframe 1 word 4 bit 1)."""
-        return self.flags & 0x1
-
-    @property
-    def l2_codes(self) -> int:
-        """Flags bits 1-2: codes on L2 (1 P code, 2 C/A code)."""
-        return (self.flags >> 1) & 0x3
-
-    @property
-    def health(self) -> int:
-        """Flags bits 4-9: the 6-bit SV health word."""
-        return (self.flags >> 4) & 0x3F
-
-    @property
-    def fit_interval_flag(self) -> int:
-        """Flags bit 10: curve-fit interval flag (0: 4 hours)."""
-        return (self.flags >> 10) & 0x1
-
-    @property
-    def ura_index(self) -> int:
-        """Flags bits 11-14: user range accuracy index."""
-        return (self.flags >> 11) & 0xF
-
-
-@dataclass(frozen=True, slots=True)
-class IonUtc:
-    """0x55 subtype 3: Klobuchar ionosphere and GPS-UTC parameters.
-
-    ``alpha`` is (s, s/semicircle, s/semicircle^2, s/semicircle^3), ``beta`` the
-    same powers in seconds; UTC = GPS - (``delta_t_ls_s`` + ``a0_s`` + ``a1_s_per_s``
-    x (t - ``tot_s``)). Week numbers are the broadcast 8-bit values.
-    """
-
-    alpha: tuple[float, float, float, float]
-    beta: tuple[float, float, float, float]
-    a0_s: float
-    a1_s_per_s: float
-    tot_s: float
-    delta_t_ls_s: float
-    delta_t_lsf_s: float
-    ion_time_s: float
-    wn_t: int
-    wn_lsf: int
-    dn: int
 
 
 @dataclass(frozen=True, slots=True)

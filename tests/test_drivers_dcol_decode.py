@@ -10,6 +10,7 @@ import struct
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from markovgps.core.gnss.types import GpsEphemeris, IonUtc
 from markovgps.drivers.dcol import DcolDecoder, split_frames
 from markovgps.drivers.dcol_encode import (
     encode_gps_ephemeris,
@@ -30,8 +31,6 @@ from markovgps.drivers.dcol_encode import (
 from markovgps.drivers.epoch import Dops, Epoch, FixMode, FixStatus
 from markovgps.drivers.gsof import GsofCurrentTime, GsofPositionTime, GsofSigma, GsofVelocity
 from markovgps.drivers.trimble_records import (
-    GpsEphemeris,
-    IonUtc,
     PositionRecord11,
     RawMeasurementEpoch,
     SvMeasurement,

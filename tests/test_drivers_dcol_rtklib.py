@@ -43,6 +43,7 @@ from pathlib import Path
 from conftest import require_program
 from rinex3_reader import ObsFile, read_nav, read_obs
 
+from markovgps.core.gnss.types import GpsEphemeris, IonUtc
 from markovgps.drivers.dcol import DcolDecoder, split_frames
 from markovgps.drivers.dcol_encode import (
     encode_gps_ephemeris,
@@ -55,8 +56,6 @@ from markovgps.drivers.dcol_encode import (
 )
 from markovgps.drivers.gsof import GsofCurrentTime
 from markovgps.drivers.trimble_records import (
-    GpsEphemeris,
-    IonUtc,
     RawMeasurementEpoch,
     SvMeasurement,
 )
