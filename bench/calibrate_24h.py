@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from gm_series import static_session, write_session_csv
 
 from markovgps.core.calibration import calibrate_session, error_series
-from markovgps.daemon.calibrate_cmd import load_fixes
+from markovgps.daemon.commands.calibrate.command import load_fixes
 
 MARKOVGPS = str(Path(sys.executable).with_name("markovgps"))
 

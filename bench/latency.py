@@ -415,7 +415,7 @@ def peers_running(tmp: Path) -> Iterator[list[Peer]]:
         ours_log = (tmp / "markovgps.log").open("wb")
         procs.append(
             subprocess.Popen(
-                [sys.executable, "-m", "markovgps.daemon.cli", "run", "--config",
+                [sys.executable, "-m", "markovgps.daemon.commands.cli", "run", "--config",
                  str(our_config(tmp, o_port, o_path))],
                 stdin=subprocess.DEVNULL, stdout=ours_log, stderr=subprocess.STDOUT,
             )

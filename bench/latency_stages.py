@@ -3,7 +3,7 @@
 The stages ``markovgps run`` executes between a chunk's arrival and the TPV's write, called
 in-process on the stream of ``bench/latency.py`` (GGA + RMC + GST, 10 Hz): ``decode``
 (:class:`~markovgps.drivers.decoder.StreamDecoder` ``feed`` of the epoch's bytes), ``filter``
-(:meth:`~markovgps.daemon.fix_filter.FixFilter.process`), ``tpv`` (``gpsd_json.tpv_object``
+(:meth:`~markovgps.daemon.tracking.fix_filter.FixFilter.process`), ``tpv`` (``gpsd_json.tpv_object``
 with the filter's uncertainty: eph and sep included) and ``encode`` (``encode_line``). Two
 parts of ``filter`` are also timed alone on the same epoch: ``to_enu`` (the fix into the local
 frame) and ``to_geodetic`` (the smoothed position back), in plain floats as the filter converts
@@ -29,9 +29,9 @@ from pathlib import Path
 
 from latency import epoch_bytes
 
-from markovgps.daemon import gpsd_json
 from markovgps.daemon.config import Overrides, load_daemon_config
-from markovgps.daemon.service import make_filter
+from markovgps.daemon.service import gpsd_json
+from markovgps.daemon.service.service import make_filter
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch
 

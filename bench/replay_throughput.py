@@ -18,12 +18,12 @@ import statistics
 import time
 
 from markovgps.core.errors import EndOfSourceError
+from markovgps.daemon.commands.replay.command import session_uri
+from markovgps.daemon.commands.replay.session import SessionReplay
+from markovgps.daemon.commands.replay.smoother import smooth_rows
+from markovgps.daemon.commands.replay.summary import SessionSummary
 from markovgps.daemon.config import DEFAULTS
-from markovgps.daemon.replay_cmd import session_uri
-from markovgps.daemon.replay_session import SessionReplay
-from markovgps.daemon.service import make_filter
-from markovgps.daemon.session_smoother import smooth_rows
-from markovgps.daemon.session_summary import SessionSummary
+from markovgps.daemon.service.service import make_filter
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.sources import open_source
 from markovgps.drivers.sources.base import Chunk

@@ -23,9 +23,9 @@ import json
 import time
 from collections.abc import Callable
 
-from markovgps.daemon import gpsd_json
-from markovgps.daemon.confidence import circle_radius_m, sphere_radius_m
-from markovgps.daemon.server import GpsdServer
+from markovgps.core.confidence import circle_radius_m, sphere_radius_m
+from markovgps.daemon.service import gpsd_json
+from markovgps.daemon.service.server import GpsdServer
 from markovgps.drivers.epoch import Dops, Epoch, FixMode, FixStatus
 
 EPOCH = Epoch(

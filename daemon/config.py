@@ -39,9 +39,7 @@ from markovgps.core.design import AxisDesign, BankDesign, VelocityModel
 from markovgps.core.errors import UriError
 from markovgps.core.measurement import GstScaler
 from markovgps.core.models import ErrorModel, VehicleModel
-from markovgps.drivers.sources import uri as device_uris
-
-from .toml_schema import (
+from markovgps.daemon.toml_schema import (
     CheckError,
     ConfigInvalidError,
     ConfigProblem,
@@ -55,6 +53,7 @@ from .toml_schema import (
     range_check,
     tables_of,
 )
+from markovgps.drivers.sources import uri as device_uris
 
 if TYPE_CHECKING:
     from markovgps.core.kalman import KalmanBank

@@ -111,7 +111,7 @@ class PublishingServer:
         raise NotImplementedError
 
     async def _main(self) -> None:
-        from markovgps.daemon.server import GpsdServer
+        from markovgps.daemon.service.server import GpsdServer
 
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()

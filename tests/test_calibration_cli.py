@@ -15,7 +15,9 @@ from gm_series import MARKER, TABLE2, static_session, write_session_csv
 
 from markovgps.core.calibration import calibrate_session, error_series
 from markovgps.core.frames import LocalFrame
-from markovgps.daemon import calibrate_cmd, calibration_plots, cli
+from markovgps.daemon.commands import cli
+from markovgps.daemon.commands.calibrate import command as calibrate_cmd
+from markovgps.daemon.commands.calibrate import plots as calibration_plots
 
 HOURS = 6
 

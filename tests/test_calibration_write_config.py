@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from gm_series import static_session, write_session_csv
 
-from markovgps.daemon import cli
+from markovgps.daemon.commands import cli
 from markovgps.daemon.config import ErrorSource, MotionModel, load_config
 
 
@@ -38,7 +38,7 @@ def test_written_config_loads_and_carries_the_fit(session_csv: Path, tmp_path: P
         assert abs(axis.sigma_u_m / sigma_u - 1.0) < 0.25
     # the daemon accepts it as it is
     res = subprocess.run(
-        [sys.executable, "-m", "markovgps.daemon.cli", "check-config", str(out)],
+        [sys.executable, "-m", "markovgps.daemon.commands.cli", "check-config", str(out)],
         capture_output=True, text=True, timeout=60, check=False,
     )  # fmt: skip
     assert res.returncode == 0, res.stderr

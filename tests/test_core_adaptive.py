@@ -285,7 +285,7 @@ def test_simulate_cli_accepts_the_adaptive_scenarios() -> None:
         [
             sys.executable,
             "-m",
-            "markovgps.daemon.cli",
+            "markovgps.daemon.commands.cli",
             "simulate",
             "--scenario",
             "adaptive-quasi-static",

@@ -51,7 +51,15 @@ def test_the_papers_velocity_model_gains_nothing_for_a_vehicle() -> None:
 
 def test_simulate_cli_json_schema() -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "markovgps.daemon.cli", "simulate", "--seeds", "2", "--json"],
+        [
+            sys.executable,
+            "-m",
+            "markovgps.daemon.commands.cli",
+            "simulate",
+            "--seeds",
+            "2",
+            "--json",
+        ],
         capture_output=True,
         text=True,
         check=True,

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from markovgps.core.errors import ModelError
-from markovgps.daemon.confidence import (
+from markovgps.core.confidence import (
     circle_radius_exact_m,
     circle_radius_m,
     principal_variances_en,
     sphere_radius_exact_m,
     sphere_radius_m,
 )
+from markovgps.core.errors import ModelError
 
 
 @pytest.mark.parametrize("radius", [circle_radius_exact_m, circle_radius_m])

@@ -430,7 +430,7 @@ def test_default_device_is_the_real_receiver() -> None:
 
 def check_config(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "markovgps.daemon.cli", "check-config", *args],
+        [sys.executable, "-m", "markovgps.daemon.commands.cli", "check-config", *args],
         capture_output=True,
         text=True,
         timeout=60,

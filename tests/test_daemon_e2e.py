@@ -48,7 +48,7 @@ save_interval_s = 1.0
 @contextlib.contextmanager
 def daemon(config: Path) -> Iterator[subprocess.Popen[str]]:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "markovgps.daemon.cli", "run", "--config", str(config)],
+        [sys.executable, "-m", "markovgps.daemon.commands.cli", "run", "--config", str(config)],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -145,7 +145,7 @@ def test_bad_configuration_exits_78_naming_file_and_key(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text('[filter]\ngate_probability = 2.0\n[motion]\nmodle = "static"\n')
     res = subprocess.run(
-        [sys.executable, "-m", "markovgps.daemon.cli", "run", "--config", str(bad)],
+        [sys.executable, "-m", "markovgps.daemon.commands.cli", "run", "--config", str(bad)],
         capture_output=True,
         text=True,
         timeout=30,
@@ -239,7 +239,7 @@ def test_watch_client_prints_smoothed_lines(tmp_path: Path) -> None:
     port = free_port()
     with daemon(_config(tmp_path, port, "sim:?seed=6&speed=10")) as proc:
         res = subprocess.run(
-            [sys.executable, "-m", "markovgps.daemon.cli", "watch", f"127.0.0.1:{port}",
+            [sys.executable, "-m", "markovgps.daemon.commands.cli", "watch", f"127.0.0.1:{port}",
              "--count", "3"],
             capture_output=True, text=True, timeout=60, check=False,
         )  # fmt: skip

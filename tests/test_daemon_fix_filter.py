@@ -9,7 +9,7 @@ import numpy as np
 
 from markovgps.core.frames import LocalFrame
 from markovgps.core.measurement import GstScaler
-from markovgps.daemon.fix_filter import FilterSettings, FixFilter
+from markovgps.daemon.tracking.fix_filter import FilterSettings, FixFilter
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
 from markovgps.drivers.sources.sim import (

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from markovgps.daemon import gpsd_json
-from markovgps.daemon.confidence import sphere_radius_m
-from markovgps.daemon.gpsd_json import FixUncertainty, dumps
+from markovgps.core.confidence import sphere_radius_m
+from markovgps.daemon.service import gpsd_json
+from markovgps.daemon.service.gpsd_json import FixUncertainty, dumps
 from markovgps.drivers.epoch import Dops, Epoch, FixMode, FixStatus, ReceiverSigmas
 from markovgps.drivers.sky import Satellite, Sky
 

@@ -7,8 +7,8 @@ import math
 import pytest
 from pynmeagps import NMEAReader
 
-from markovgps.daemon import nmea_out
-from markovgps.daemon.gpsd_json import FixUncertainty
+from markovgps.daemon.service import nmea_fix as nmea_out
+from markovgps.daemon.service.gpsd_json import FixUncertainty
 from markovgps.drivers import nmea_out as nmea_writers
 from markovgps.drivers.epoch import Dops, Epoch, FixMode, FixStatus
 

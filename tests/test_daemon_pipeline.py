@@ -17,10 +17,10 @@ from collections.abc import Callable, Mapping
 from conftest import REPO_ROOT
 
 from markovgps.daemon.config import Overrides, load_daemon_config
-from markovgps.daemon.fix_filter import FixFilter
-from markovgps.daemon.pipeline import Pipeline
-from markovgps.daemon.server import GpsdServer
-from markovgps.daemon.service import make_filter
+from markovgps.daemon.service.pipeline import Pipeline
+from markovgps.daemon.service.server import GpsdServer
+from markovgps.daemon.service.service import make_filter
+from markovgps.daemon.tracking.fix_filter import FixFilter
 from markovgps.drivers.epoch import Epoch
 from markovgps.drivers.nmea_out import gga_sentence, gst_sentence, rmc_sentence
 from markovgps.drivers.sources import Backoff, open_source

@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 
 from markovgps.core.frames import LocalFrame
-from markovgps.daemon.cli import main
+from markovgps.daemon.commands.cli import main
+from markovgps.daemon.commands.replay.command import _Progress, session_uri
+from markovgps.daemon.commands.replay.session import ReplayRow, SessionReplay
+from markovgps.daemon.commands.replay.smoother import segments, smooth_steps
 from markovgps.daemon.config import DEFAULTS
-from markovgps.daemon.replay_cmd import _Progress, session_uri
-from markovgps.daemon.replay_session import ReplayRow, SessionReplay
-from markovgps.daemon.service import make_filter
-from markovgps.daemon.session_smoother import segments, smooth_steps
+from markovgps.daemon.service.service import make_filter
 from markovgps.drivers.recording import RecordingWriter
 from markovgps.drivers.sources import open_source
 from markovgps.drivers.sources.base import Chunk

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from markovgps.daemon import gpsd_json
-from markovgps.daemon.server import GpsdServer
-from markovgps.daemon.socket_activation import ActivatedSocket
+from markovgps.daemon.service import gpsd_json
+from markovgps.daemon.service.server import GpsdServer
+from markovgps.daemon.service.socket_activation import ActivatedSocket
 
 TIMEOUT_S = 10.0
 DEVICE = "/dev/ttyUSB0"

@@ -18,9 +18,9 @@ from types import ModuleType
 import pytest
 from conftest import PublishingServer, require, require_program
 
-from markovgps.daemon import gpsd_json
-from markovgps.daemon.gpsd_json import FilterReport
-from markovgps.daemon.server import GpsdServer
+from markovgps.daemon.service import gpsd_json
+from markovgps.daemon.service.gpsd_json import FilterReport
+from markovgps.daemon.service.server import GpsdServer
 from markovgps.drivers.epoch import Dops, Epoch, FixMode
 from markovgps.drivers.sky import Satellite, Sky
 

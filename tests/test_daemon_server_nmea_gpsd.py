@@ -1,8 +1,8 @@
 """Our plain-NMEA listener as a receiver for a real gpsd: gpsd reads our smoothed GGA/RMC/GST.
 
-A server thread serves :func:`markovgps.daemon.nmea_out.fix_sentences` on a loopback port every
-0.2 s; gpsd is started on ``tcp://`` that port, and its TPV and GST must carry our position and
-our 1-sigma figures.
+A server thread serves :func:`markovgps.daemon.service.nmea_fix.fix_sentences` on a loopback
+port every 0.2 s; gpsd is started on ``tcp://`` that port, and its TPV and GST must carry our
+position and our 1-sigma figures.
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ from pathlib import Path
 import pytest
 from conftest import PublishingServer, free_port, require
 
-from markovgps.daemon.gpsd_json import FixUncertainty
-from markovgps.daemon.nmea_out import fix_sentences
-from markovgps.daemon.server import GpsdServer
+from markovgps.daemon.service.gpsd_json import FixUncertainty
+from markovgps.daemon.service.nmea_fix import fix_sentences
+from markovgps.daemon.service.server import GpsdServer
 from markovgps.drivers.epoch import Dops, Epoch, FixMode
 
 LAT_DEG, LON_DEG, ALT_MSL_M = -33.8567844, 151.2152967, 42.125

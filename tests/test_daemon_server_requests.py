@@ -7,7 +7,7 @@ import json
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from markovgps.daemon.client_requests import (
+from markovgps.daemon.service.client_requests import (
     BadCommand,
     Command,
     WatchPolicy,

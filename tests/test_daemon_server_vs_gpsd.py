@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 from conftest import free_port, require
 
-from markovgps.daemon.server import GpsdServer
+from markovgps.daemon.service.server import GpsdServer
 
 SEQUENCES = [
     [b'?WATCH={"enable":true,"json":true}\n'],

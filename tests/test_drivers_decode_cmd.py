@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from markovgps.daemon.cli import main
+from markovgps.daemon.commands.cli import main
 from markovgps.drivers.recording import RecordingWriter
 from markovgps.drivers.sources.base import Chunk
 

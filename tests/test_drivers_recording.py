@@ -156,7 +156,7 @@ class Feeder:
 
 def _start_recorder(out: Path, port: int) -> subprocess.Popen[bytes]:
     return subprocess.Popen(
-        [sys.executable, "-m", "markovgps.daemon.cli", "record", f"tcp://127.0.0.1:{port}",
+        [sys.executable, "-m", "markovgps.daemon.commands.cli", "record", f"tcp://127.0.0.1:{port}",
          "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
     )  # fmt: skip

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from markovgps.daemon import sdnotify
+from markovgps.daemon.service import sdnotify
 
 
 @pytest.fixture

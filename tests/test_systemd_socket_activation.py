@@ -11,13 +11,13 @@ import time
 import pytest
 from conftest import require_program
 
-from markovgps.daemon.socket_activation import listen_sockets
+from markovgps.daemon.service.socket_activation import listen_sockets
 
 # Adopts the inherited sockets, prints their names, serves until one client has come and gone.
 CHILD = """
 import asyncio
-from markovgps.daemon.server import GpsdServer
-from markovgps.daemon.socket_activation import listen_sockets
+from markovgps.daemon.service.server import GpsdServer
+from markovgps.daemon.service.socket_activation import listen_sockets
 
 async def main():
     sockets = listen_sockets()
@@ -109,7 +109,7 @@ def test_descriptors_that_are_not_listening_stream_sockets_are_skipped(kind: str
     code = (
         "import os, socket\n"
         f"{setup}\n"
-        "from markovgps.daemon.socket_activation import listen_sockets\n"
+        "from markovgps.daemon.service.socket_activation import listen_sockets\n"
         "env = {'LISTEN_PID': str(os.getpid()), 'LISTEN_FDS': '1'}\n"
         "print(len(listen_sockets(env)))\n"
     )

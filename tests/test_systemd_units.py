@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from conftest import REPO_ROOT, require_program
 
-from markovgps.daemon.server import NMEA_FD_NAME
+from markovgps.daemon.service.server import NMEA_FD_NAME
 
 UNITS = REPO_ROOT / "systemd"
 SERVICES = ("markovgps.service", "markovgps@.service")
@@ -137,8 +137,9 @@ except OSError:
     pass
 import numpy, numpy.linalg
 numpy.linalg.cholesky(numpy.eye(12) * 2.0)
-import markovgps.daemon.server, markovgps.daemon.gpsd_json, markovgps.daemon.confidence
-markovgps.daemon.confidence.sphere_radius_m([1.0, 2.0, 3.0])
+import markovgps.daemon.service.server, markovgps.daemon.service.gpsd_json
+import markovgps.core.confidence
+markovgps.core.confidence.sphere_radius_m([1.0, 2.0, 3.0])
 import usb.core, usb.backend.libusb1
 usb.backend.libusb1.get_backend()
 callback = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_int)(lambda x: x + 1)
@@ -160,7 +161,7 @@ def test_memory_deny_write_execute_is_tolerated() -> None:
 _PROC_SUBSET_PROBE = (
     "mount -t proc -o subset=pid,hidepid=invisible proc /proc || exit 77; "
     "test ! -e /proc/cpuinfo || exit 78; "
-    '"$0" -c "import numpy, numpy.linalg, markovgps.daemon.server, usb.backend.libusb1; '
+    '"$0" -c "import numpy, numpy.linalg, markovgps.daemon.service.server, usb.backend.libusb1; '
     "numpy.linalg.inv(numpy.eye(50)); usb.backend.libusb1.get_backend(); print('ok')\""
 )
 

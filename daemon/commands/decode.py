@@ -21,10 +21,9 @@ from datetime import date
 from pathlib import Path
 from typing import TextIO
 
+from markovgps.daemon.service import gpsd_json
 from markovgps.drivers.decoder import StreamDecoder, read_session_file
 from markovgps.drivers.epoch import Epoch
-
-from . import gpsd_json
 
 # TPV members that gpsd derives with its own models rather than reads from the receiver.
 _DERIVED_MEMBERS = ("ept", "eph", "epv", "sep", "epx", "epy", "eps", "epd", "epc")

@@ -47,8 +47,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import cast
 
-from . import gpsd_json
-from .client_requests import (
+from markovgps.daemon.service import gpsd_json
+from markovgps.daemon.service.client_requests import (
     BadCommand,
     Command,
     WatchPolicy,
@@ -57,7 +57,7 @@ from .client_requests import (
     is_device_change,
     parse_line,
 )
-from .socket_activation import ActivatedSocket, listen_sockets
+from markovgps.daemon.service.socket_activation import ActivatedSocket, listen_sockets
 
 log = logging.getLogger(__name__)
 

@@ -1,6 +1,6 @@
 """The running daemon: configuration -> source, filter, server; signals, state, systemd.
 
-:class:`Service` builds the pipeline of :mod:`markovgps.daemon.pipeline` from a
+:class:`Service` builds the pipeline of :mod:`markovgps.daemon.service.pipeline` from a
 validated :class:`~markovgps.daemon.config.Config` and runs it until SIGTERM or
 SIGINT (exit 0 within about two seconds; the recorder is flushed and the
 filter state saved). SIGHUP reloads the configuration: the new file is
@@ -33,14 +33,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from markovgps.core import confidence
 from markovgps.core.adaptive import AdaptiveConfig
 from markovgps.core.errors import ConfigError
-from markovgps.drivers.recording import Recorder, RecordingTee
-from markovgps.drivers.sources import open_source
-from markovgps.drivers.sources.base import ByteSource, EpochSource
-
-from . import confidence, sdnotify
-from .config import (
+from markovgps.daemon.config import (
     Config,
     Overrides,
     bank_design,
@@ -48,9 +44,13 @@ from .config import (
     load_daemon_config,
     parse_host_port,
 )
-from .fix_filter import FilterSettings, FixFilter
-from .pipeline import Pipeline
-from .server import GpsdServer
+from markovgps.daemon.service import sdnotify
+from markovgps.daemon.service.pipeline import Pipeline
+from markovgps.daemon.service.server import GpsdServer
+from markovgps.daemon.tracking.fix_filter import FilterSettings, FixFilter
+from markovgps.drivers.recording import Recorder, RecordingTee
+from markovgps.drivers.sources import open_source
+from markovgps.drivers.sources.base import ByteSource, EpochSource
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
 """NMEA-0183 sentences built from a (smoothed) fix, for NMEA-only consumers.
 
 :func:`fix_sentences` writes GGA, RMC and, when an uncertainty is known, GST for one epoch
-(a filtered epoch, as for :func:`markovgps.daemon.gpsd_json.tpv_object`), with the sentence
+(a filtered epoch, as for :func:`markovgps.daemon.service.gpsd_json.tpv_object`), with the sentence
 writers of :mod:`markovgps.drivers.nmea_out`.
 """
 
@@ -9,10 +9,9 @@ from __future__ import annotations
 
 import math
 
+from markovgps.daemon.service.gpsd_json import FixUncertainty
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
 from markovgps.drivers.nmea_out import gga_sentence, gst_sentence, rmc_sentence
-
-from .gpsd_json import FixUncertainty
 
 _GGA_QUALITY = {
     FixStatus.DGPS: 2,

@@ -16,15 +16,28 @@ from collections.abc import Sequence
 from typing import Protocol, cast
 
 # name -> (module, one-line help). Keep in the order a user meets them.
+_CMD = "markovgps.daemon.commands."
 COMMANDS: dict[str, tuple[str, str]] = {
-    "simulate": ("markovgps.daemon.simulate_cmd", "compare filters on simulated sessions"),
-    "record": ("markovgps.daemon.record_cmd", "record a receiver's raw bytes for replay"),
-    "calibrate": ("markovgps.daemon.calibrate_cmd", "error analysis of a static session"),
-    "decode": ("markovgps.daemon.decode_cmd", "print a recorded file's epochs as gpsd TPV JSON"),
-    "replay": ("markovgps.daemon.replay_cmd", "filter (and smooth) a recorded session offline"),
-    "check-config": ("markovgps.daemon.check_config_cmd", "validate and print a configuration"),
-    "run": ("markovgps.daemon.run_cmd", "run the daemon (the same as markovgpsd)"),
-    "watch": ("markovgps.daemon.watch_cmd", "print the smoothed fixes a daemon serves"),
+    "simulate": (_CMD + "simulate", "compare filters on simulated sessions"),
+    "record": (_CMD + "record", "record a receiver's raw bytes for replay"),
+    "calibrate": (
+        "markovgps.daemon.commands.calibrate.command",
+        "error analysis of a static session",
+    ),
+    "decode": (
+        "markovgps.daemon.commands.decode",
+        "print a recorded file's epochs as gpsd TPV JSON",
+    ),
+    "replay": (
+        "markovgps.daemon.commands.replay.command",
+        "filter (and smooth) a recorded session offline",
+    ),
+    "check-config": (
+        "markovgps.daemon.commands.check_config",
+        "validate and print a configuration",
+    ),
+    "run": (_CMD + "run", "run the daemon (the same as markovgpsd)"),
+    "watch": (_CMD + "watch", "print the smoothed fixes a daemon serves"),
 }
 
 

@@ -23,9 +23,8 @@ from typing import TextIO
 from xml.sax.saxutils import quoteattr
 
 from markovgps.core.errors import MarkovGpsError
-
-from .gpsd_json import iso8601_ms
-from .replay_session import ReplayRow
+from markovgps.daemon.commands.replay.session import ReplayRow
+from markovgps.daemon.service.gpsd_json import iso8601_ms
 
 FORMATS = {".csv": "csv", ".gpx": "gpx", ".jsonl": "jsonl"}
 

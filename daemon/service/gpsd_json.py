@@ -18,7 +18,7 @@ For the filter's smoothed fix the caller passes a :class:`FixUncertainty` (1-sig
 the east/north covariance). Then, all at 95 % confidence: ``epx = 1.96 sigma_e``,
 ``epy = 1.96 sigma_n``, ``epv = 1.96 sigma_u``, ``eph`` is the radius of the circle that holds
 95 % of the horizontal bivariate normal and ``sep`` the radius of the 95 % sphere
-(:mod:`markovgps.daemon.confidence`; up is taken as uncorrelated with east/north).
+(:mod:`markovgps.core.confidence`; up is taken as uncorrelated with east/north).
 :func:`gst_from_uncertainty` gives the same covariance as a GST object (1-sigma values).
 
 The MARKOVGPS extension class
@@ -66,10 +66,9 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from typing import cast
 
+from markovgps.core.confidence import circle_radius_m, principal_variances_en, sphere_radius_m
 from markovgps.drivers.epoch import Dops, Epoch, FixMode, FixStatus, ReceiverSigmas
 from markovgps.drivers.sky import Satellite, Sky
-
-from .confidence import circle_radius_m, principal_variances_en, sphere_radius_m
 
 PROTO_MAJOR = 3
 PROTO_MINOR = 15  # what gpsd 3.25/3.26 advertise; the widest-compatible value

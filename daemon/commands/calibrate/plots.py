@@ -19,8 +19,7 @@ import numpy as np
 
 from markovgps.core.calibration import AxisCalibration, ErrorSeries, SessionCalibration
 from markovgps.core.gauss_markov_fit import gm_correlation
-
-from .plotting import INSTALL_HINT, PlotsUnavailableError
+from markovgps.daemon.commands.plotting import INSTALL_HINT, PlotsUnavailableError
 
 COLOURS = ("tab:blue", "tab:orange", "tab:green")
 FIGURE_NAMES = ("order_selection.png", "poles.png", "autocorrelation.png", "error_series.png")

@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .config import (
+from markovgps.daemon.config import (
     EX_CONFIG,
     ConfigInvalidError,
     add_override_arguments,

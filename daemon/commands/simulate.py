@@ -14,8 +14,7 @@ from pathlib import Path
 
 from markovgps.core.adaptive_study import ADAPTIVE_SCENARIOS
 from markovgps.core.comparison import AXES, FILTERS, SCENARIOS, Comparison, compare
-
-from .plotting import PlotsUnavailableError, pyplot
+from markovgps.daemon.commands.plotting import PlotsUnavailableError, pyplot
 
 # Table 3 of the paper (standard deviations, m; its caption says variance).
 PAPER_TABLE3 = {

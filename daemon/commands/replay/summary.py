@@ -23,8 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from markovgps.core.frames import LocalFrame
-
-from .replay_session import ReplayRow
+from markovgps.daemon.commands.replay.session import ReplayRow
 
 GAP_FACTOR = 1.5
 BLOCK_ROWS = 1024  # rows converted to ENU at once

@@ -12,15 +12,14 @@ import logging
 import sys
 
 from markovgps.core.errors import ConfigError
-
-from .config import (
+from markovgps.daemon.config import (
     EX_CONFIG,
     add_config_arguments,
     load_daemon_config,
     overrides_from_args,
     resolve_config_path,
 )
-from .service import Service
+from markovgps.daemon.service.service import Service
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

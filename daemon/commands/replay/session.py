@@ -2,8 +2,8 @@
 
 :class:`SessionReplay` reads a source (a replayed file, the simulator, or any device URI)
 as fast as it delivers, decodes it with the daemon's :class:`StreamDecoder` and filters
-every epoch with the daemon's own :class:`~markovgps.daemon.fix_filter.FixFilter` (built by
-:func:`markovgps.daemon.service.make_filter`), so a replay gives exactly the fixes the
+every epoch with the daemon's own :class:`~markovgps.daemon.tracking.fix_filter.FixFilter` (built by
+:func:`markovgps.daemon.service.service.make_filter`), so a replay gives exactly the fixes the
 daemon would serve. Each epoch becomes one :class:`ReplayRow`: the receiver's fix, the
 filter's fix and 1-sigma figures, and the true position when the source knows it (sim).
 
@@ -25,11 +25,10 @@ from numpy.typing import NDArray
 from markovgps.core.errors import EndOfSourceError
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import StepReport
+from markovgps.daemon.tracking.fix_filter import FixFilter, SmoothedFix, _height_m
 from markovgps.drivers.decoder import DecoderCounters, StreamDecoder
 from markovgps.drivers.epoch import Epoch
 from markovgps.drivers.sources.base import ByteSource, Chunk, EpochSource
-
-from .fix_filter import FixFilter, SmoothedFix, _height_m
 
 log = logging.getLogger(__name__)
 

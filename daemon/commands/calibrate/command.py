@@ -350,7 +350,9 @@ def run(args: argparse.Namespace) -> int:
         )
         if args.plots is not None:
             progress.show("plots")
-            from .calibration_plots import write_plots  # matplotlib is optional
+            from markovgps.daemon.commands.calibrate.plots import (
+                write_plots,  # matplotlib is optional
+            )
 
             for path in write_plots(result, args.plots):
                 log.info("wrote %s", path)
@@ -387,8 +389,13 @@ def write_config(result: SessionCalibration, path: Path, motion: str) -> None:
     from dataclasses import replace
 
     from markovgps.core.models import ErrorModel
-
-    from .config import DEFAULTS, MOTION_PRESETS, MotionModel, dump_config, with_error_models
+    from markovgps.daemon.config import (
+        DEFAULTS,
+        MOTION_PRESETS,
+        MotionModel,
+        dump_config,
+        with_error_models,
+    )
 
     if result.errors.frame != "enu":
         raise ProtocolError("--write-config needs the east/north/up frame (drop --frame ecef)")

@@ -41,16 +41,15 @@ from typing import Any
 
 from markovgps.core.adaptive import LearnedModel
 from markovgps.core.errors import DeviceError, EndOfSourceError, MarkovGpsError
+from markovgps.daemon.service import gpsd_json
+from markovgps.daemon.service.nmea_fix import fix_sentences
+from markovgps.daemon.service.server import GpsdServer
+from markovgps.daemon.tracking.fix_filter import FixFilter, SmoothedFix
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
 from markovgps.drivers.framing import Frame
 from markovgps.drivers.sky import Sky
 from markovgps.drivers.sources.base import ByteSource, Chunk, EpochSource
-
-from . import gpsd_json
-from .fix_filter import FixFilter, SmoothedFix
-from .nmea_out import fix_sentences
-from .server import GpsdServer
 
 log = logging.getLogger(__name__)
 

@@ -28,12 +28,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
 from markovgps.core.errors import MarkovGpsError
+from markovgps.daemon.config import (
+    EX_CONFIG,
+    ConfigInvalidError,
+    add_config_file_argument,
+    load_daemon_config,
+)
 from markovgps.drivers.sources.uri import DeviceUri, ReplaySettings, SimSettings, parse
 
-from .config import EX_CONFIG, ConfigInvalidError, add_config_file_argument, load_daemon_config
-
 if TYPE_CHECKING:
-    from .replay_session import ReplayRow
+    from markovgps.daemon.commands.replay.session import ReplayRow
 
 PROGRESS_INTERVAL_S = 0.25
 
@@ -95,7 +99,7 @@ class _Progress:
         self._last_s = 0.0
 
     def track(self, rows: Iterable[ReplayRow], label: str) -> Iterator[ReplayRow]:
-        from .gpsd_json import iso8601_ms
+        from markovgps.daemon.service.gpsd_json import iso8601_ms
 
         for n, row in enumerate(rows, 1):
             now = time.monotonic()
@@ -120,13 +124,12 @@ def _error(text: str) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Replay, filter, smooth, write and summarise (see the module docstring)."""
+    from markovgps.daemon.commands.replay.export import format_of, write_rows
+    from markovgps.daemon.commands.replay.session import SessionReplay
+    from markovgps.daemon.commands.replay.smoother import smooth_rows
+    from markovgps.daemon.commands.replay.summary import SessionSummary
+    from markovgps.daemon.service.service import make_filter
     from markovgps.drivers.sources import open_source
-
-    from .replay_session import SessionReplay
-    from .service import make_filter
-    from .session_export import format_of, write_rows
-    from .session_smoother import smooth_rows
-    from .session_summary import SessionSummary
 
     try:
         cfg = load_daemon_config(args.config)

@@ -57,9 +57,8 @@ from markovgps.core.errors import ModelError
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import KalmanBank, StepReport
 from markovgps.core.measurement import GstScaler
+from markovgps.daemon.service.gpsd_json import FilterReport, FixUncertainty
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
-
-from .gpsd_json import FilterReport, FixUncertainty
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)

@@ -1,0 +1,1 @@
+"""The command line: ``markovgps`` and its subcommands: ``run`` and the offline tools."""

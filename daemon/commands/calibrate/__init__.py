@@ -1,0 +1,1 @@
+"""``markovgps calibrate``: the error analysis of a static session and its plots."""

@@ -1,0 +1,1 @@
+"""``markovgps replay``: the daemon's filter over a recorded session, without sockets."""

@@ -1,0 +1,1 @@
+"""The daemon: the gpsd-protocol service (device -> filter -> clients) and its sockets."""
