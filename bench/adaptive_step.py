@@ -26,10 +26,10 @@ from collections.abc import Callable
 import numpy as np
 
 from markovgps.core.adaptive import AdaptiveFilter, LagSums
-from markovgps.core.comparison import SCENARIOS
 from markovgps.core.design import AxisDesign, BankDesign
 from markovgps.core.kalman import KalmanBank
 from markovgps.core.models import ErrorModel
+from markovgps.core.studies.comparison import SCENARIOS
 
 GATE = 0.9999
 

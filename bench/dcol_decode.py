@@ -19,13 +19,16 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from markovgps.drivers.dcol import DcolDecoder, split_frames
-from markovgps.drivers.dcol_encode import (
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from dcol_encode import (
     encode_record17,
     genout_frames,
     gsof_current_time,
     rawdata_frames,
 )
+
+from markovgps.drivers.dcol import DcolDecoder, split_frames
 from markovgps.drivers.gsof import GsofCurrentTime
 from markovgps.drivers.trimble_records import SvMeasurement
 

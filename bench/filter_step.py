@@ -35,10 +35,10 @@ from filterpy.kalman import KalmanFilter
 
 from markovgps.core.adaptive import AdaptiveConfig, AdaptiveFilter
 from markovgps.core.batch import filter_session
-from markovgps.core.comparison import SCENARIOS
 from markovgps.core.design import AxisDesign, BankDesign
 from markovgps.core.kalman import KalmanBank
 from markovgps.core.models import ErrorModel
+from markovgps.core.studies.comparison import SCENARIOS
 
 GATE = 0.9999
 

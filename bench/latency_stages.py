@@ -31,7 +31,7 @@ from latency import epoch_bytes
 
 from markovgps.daemon.config import Overrides, load_daemon_config
 from markovgps.daemon.service import gpsd_json
-from markovgps.daemon.service.service import make_filter
+from markovgps.daemon.tracking.build import filter_from_config
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch
 
@@ -43,7 +43,7 @@ WARMUP_EPOCHS = 100
 
 def run(chunks: list[bytes], pause_s: float) -> tuple[dict[str, list[float]], float]:
     """Stage times (us) over ``chunks``, sleeping ``pause_s`` between epochs; first tpv (ms)."""
-    fix_filter = make_filter(load_daemon_config(CONFIG, Overrides()))
+    fix_filter = filter_from_config(load_daemon_config(CONFIG, Overrides()))
     decoder = StreamDecoder(DEVICE)
     times: dict[str, list[float]] = {name: [] for name in STAGES}
     first_tpv_ms = math.nan

@@ -18,12 +18,12 @@ import statistics
 import time
 
 from markovgps.core.errors import EndOfSourceError
-from markovgps.daemon.commands.replay.command import session_uri
 from markovgps.daemon.commands.replay.session import SessionReplay
 from markovgps.daemon.commands.replay.smoother import smooth_rows
 from markovgps.daemon.commands.replay.summary import SessionSummary
 from markovgps.daemon.config import DEFAULTS
-from markovgps.daemon.service.service import make_filter
+from markovgps.daemon.tracking.build import filter_from_config
+from markovgps.daemon.tracking.session import session_uri
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.sources import open_source
 from markovgps.drivers.sources.base import Chunk
@@ -50,7 +50,7 @@ def decode_only(epochs: int) -> float:
 
 
 def replay(epochs: int, smooth: bool) -> float:
-    fix_filter = make_filter(DEFAULTS)
+    fix_filter = filter_from_config(DEFAULTS)
     session = SessionReplay(
         open_source(session_uri(SIM)), fix_filter, max_epochs=epochs, record_steps=smooth
     )

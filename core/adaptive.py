@@ -23,7 +23,7 @@ or :data:`DEFAULT_PRIOR_ERRORS`) and, beside it, an estimator that cannot make i
   feed itself. An epoch without a velocity breaks the dead reckoning: lags across it are
   lost. With the paper's velocity model (velocity = x' + u') the velocity carries u' and
   cannot be used: the raw fixes are fitted, which is right for a static or quasi-static
-  antenna only (the simulation study measures both, see core/adaptive_study.py).
+  antenna only (the simulation study measures both, see core/studies/adaptive_study.py).
 * **Fit** (:func:`fit_variogram`), per axis: gamma(tau) = s_v^2 + sigma_u^2 (1 - rho(tau)),
   rho(tau) = exp(-beta tau) (1 + beta tau) (MODEL.md section 2), weighted least squares with
   relative weights over the lags up to ``FIT_BETA_TAU / beta`` (and FIT_SPAN_FRACTION of the
@@ -46,7 +46,8 @@ or :data:`DEFAULT_PRIOR_ERRORS`) and, beside it, an estimator that cannot make i
   measured sum x + u untouched (:func:`widen_for_swap`). The amount scales the position
   variance by the ratio of the new and the old model's position variances at the same epoch
   of a regular run (each model's Riccati recursion from the prior, evaluated for any epoch
-  count by doubling, :func:`riccati_position_var`); a smaller ratio removes nothing.
+  count by doubling, :func:`~markovgps.core.riccati.riccati_position_var`); a smaller
+  ratio removes nothing.
 
 Pure computation (numpy only).
 """
@@ -66,6 +67,7 @@ from .design import AxisDesign, BankDesign, VelocityModel
 from .errors import ModelError
 from .kalman import KalmanBank, StepReport
 from .models import ErrorModel
+from .riccati import riccati_position_var
 
 FloatArray = NDArray[np.float64]
 
@@ -512,53 +514,6 @@ def whittle_log_se(
 
 
 # --------------------------------------------------------------------------
-# The Riccati recursion at any epoch count (doubling)
-# --------------------------------------------------------------------------
-
-_Lft = tuple[FloatArray, FloatArray, FloatArray]
-
-
-def _compose(second: _Lft, first: _Lft) -> _Lft:
-    """(A, G, H) of second o first, each map P -> H + A P (I + G P)^-1 A^T."""
-    a2, g2, h2 = second
-    a1, g1, h1 = first
-    m = np.linalg.inv(np.eye(a1.shape[0]) + h1 @ g2)
-    return a2 @ m @ a1, g1 + a1.T @ g2 @ m @ a1, h2 + a2 @ m @ h1 @ a2.T
-
-
-def riccati_position_var(
-    axis: AxisDesign, velocity: VelocityModel, dt_s: float, r: FloatArray, epochs: int
-) -> float:
-    """The filter's position variance (m^2) after ``epochs`` updates of a regular run.
-
-    One axis, fixed ``dt_s`` and row variances ``r`` (2,), all rows measured, from the
-    axis's prior (no prediction before the first update). The Riccati map
-    P -> Q + Phi P (I + G P)^-1 Phi^T, G = H^T R^-1 H, is a linear-fractional map whose
-    powers compose in closed form, so epoch n costs O(log n) small products.
-    """
-    if epochs < 1:
-        raise ModelError(f"epochs must be >= 1, got {epochs}")
-    phi, q = axis.transition(dt_s)
-    H = axis.measurement_matrix(velocity)
-    g = H.T @ (H / np.asarray(r, dtype=np.float64)[:, None])
-    n = phi.shape[0]
-    power: _Lft = (phi, g, q)
-    acc: _Lft = (np.eye(n), np.zeros((n, n)), np.zeros((n, n)))
-    k = epochs - 1
-    while k:
-        if k & 1:
-            acc = _compose(power, acc)
-        k >>= 1
-        if k:
-            power = _compose(power, power)
-    _, p0 = axis.prior()
-    a, gg, h = acc
-    p_pred = h + a @ p0 @ np.linalg.solve(np.eye(n) + gg @ p0, a.T)
-    p_filt = np.linalg.solve(np.eye(n) + p_pred @ g, p_pred)
-    return float(p_filt[0, 0])
-
-
-# --------------------------------------------------------------------------
 # Refit decisions and the swap (shared by AdaptiveFilter and the batched study)
 # --------------------------------------------------------------------------
 
@@ -612,9 +567,10 @@ def widen_for_swap(
 
     Variance goes in only along d = e_x - e_u (the sum x + u, which the fixes measure, keeps
     its variance): P + c d d^T with c = P_xx (v_new / v_old - 1), v the position variance of
-    each model's regular run at ``epochs`` (:func:`riccati_position_var`). c < 0 (a model that
-    trusts itself more) is not applied: the kept estimate was made with the old, wrong
-    gains, so it is not better than the old P says; the new model's P recursion shrinks P.
+    each model's regular run at ``epochs`` (:func:`~markovgps.core.riccati.riccati_position_var`).
+    c < 0 (a model that trusts itself more) is not applied: the kept estimate was made with the
+    old, wrong gains, so it is not better than the old P says; the new model's P recursion
+    shrinks P.
     """
     r = np.asarray(r_axis, dtype=np.float64)
     v_old = riccati_position_var(old, velocity, dt_s, r, epochs)

@@ -41,16 +41,13 @@ from numpy.typing import NDArray
 from scipy.signal import lfilter
 
 from .design import BankDesign
-from .kalman import _fortran_transition
-from .riccati import AxisRiccati, covariance_step, run_ends
+from .riccati import AxisRiccati, covariance_step, epoch_spans
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
 InexactArray = NDArray[Any]  # float64 where every eigenvalue of M is real, else complex128
 IntArray = NDArray[np.intp]
 
-#: Shorter runs of identical epochs are stepped: the closed form's set-up costs about 40 steps.
-_MIN_RUN = 64
 #: Above this condition number an eigenvector basis is not trusted.
 _MAX_CONDITION = 1e8
 
@@ -64,7 +61,7 @@ class SessionEstimate:
     steady_epochs: int  # epochs that ran on the steady-state recursion on every axis
 
 
-def _affine_scan(A: FloatArray, b: FloatArray, x0: FloatArray) -> FloatArray:
+def affine_scan(A: FloatArray, b: FloatArray, x0: FloatArray) -> FloatArray:
     """States (L, n) of x(j) = A(j) x(j-1) + b(j) from x(-1) = ``x0``; A (L, n, n), b (L, n).
 
     Two levels: the L epochs are cut into C chunks of B ~ sqrt(L), run side by side (each from
@@ -101,7 +98,7 @@ def _run_modes(A: FloatArray, K: FloatArray, x_prev: FloatArray, z: FloatArray) 
     inputs = z @ K.T
     lam, V = np.linalg.eig(A)
     if np.linalg.cond(V) > _MAX_CONDITION:  # (nearly) defective: scan it, still exact
-        return _affine_scan(np.broadcast_to(A, (z.shape[0], *A.shape)), inputs, x_prev)
+        return affine_scan(np.broadcast_to(A, (z.shape[0], *A.shape)), inputs, x_prev)
     V_inv = np.linalg.inv(V)
     modes_in = inputs @ V_inv.T  # (L, n) complex
     y0 = V_inv @ x_prev
@@ -151,7 +148,7 @@ def _closed_form_run(
             n = phi_a.shape[0]
             K = (P.reshape(-1, n) @ ric.gain_of_cov).reshape(settle, n, -1)
             A = phi_a - (K.reshape(-1, K.shape[2]) @ (H_a @ phi_a)).reshape(settle, n, n)
-            x_out[:settle, s] = _affine_scan(A, np.einsum("jnm,jm->jn", K, z_a[:settle]), x_a)
+            x_out[:settle, s] = affine_scan(A, np.einsum("jnm,jm->jn", K, z_a[:settle]), x_a)
             pvar[:settle, a] = P[:, 0, 0]
             x_a, P_end[s, s] = x_out[settle - 1, s], P[-1]
         if settle < L:
@@ -180,44 +177,24 @@ def filter_session(
     T, m, N = z.shape[0], design.n_meas, design.n_states
     r_t = np.broadcast_to(np.asarray(r, dtype=np.float64), (T, m))
     active = ~np.isnan(z)
-    full: NDArray[np.bool_] = np.asarray(active.all(axis=1))
-    dt_keys = np.round(np.asarray(dt_s, dtype=np.float64), 6)
-    run_end = run_ends(np.asarray(dt_s, dtype=np.float64), r_t, full)
     x_out = np.empty((T, N))
     pvar = np.empty((T, design.n_axes))
     pos = design.position_index
-    H = np.asfortranarray(design.H)
     dot = np.dot
     x, P = design.prior()
-    transitions: dict[float, tuple[FloatArray, FloatArray]] = {}
     steady_epochs = 0
-    k = 0
-    while k < T:
-        if k == 0:
-            phi, q = np.eye(N), np.zeros((N, N))
-        else:
-            dk = float(dt_keys[k])
-            if dk not in transitions:
-                transitions[dk] = _fortran_transition(design, dk)
-            phi, q = transitions[dk]
-            end = int(run_end[k])
-            if dk > 0.0 and full[k] and end - k >= _MIN_RUN:
-                run = _closed_form_run(design, phi, q, r_t[k], x, P, z[k:end], settle_rtol)
-                if run is not None:
-                    x_out[k:end], pvar[k:end], x, P, steady = run
-                    steady_epochs += steady
-                    k = end
-                    continue
-        if full[k]:
-            Hk, rk, zk = H, r_t[k], z[k]
-        else:  # absent rows: zero rows of H, zero gain (exact)
-            Hk = np.asfortranarray(H * active[k][:, None])
-            rk = np.where(active[k], r_t[k], 1.0)
-            zk = np.where(active[k], z[k], 0.0)
-        K, _, P = covariance_step(phi, q, P, Hk, rk)
-        xp = dot(phi, x)
-        x = xp + dot(K, zk - dot(Hk, xp))
-        x_out[k] = x
-        pvar[k] = P.diagonal()[pos]
-        k += 1
+    for span in epoch_spans(design, np.asarray(dt_s, dtype=np.float64), r_t, active):
+        k, end = span.start, span.end
+        if span.run:
+            run = _closed_form_run(design, span.phi, span.q, span.r, x, P, z[k:end], settle_rtol)
+            if run is not None:
+                x_out[k:end], pvar[k:end], x, P, steady = run
+                steady_epochs += steady
+                continue
+        for j in range(k, end):  # exact steps; absent rows: zero rows of H, zero gain
+            K, _, P = covariance_step(span.phi, span.q, P, span.H, span.r)
+            xp = dot(span.phi, x)
+            x = xp + dot(K, np.where(span.active, z[j], 0.0) - dot(span.H, xp))
+            x_out[j] = x
+            pvar[j] = P.diagonal()[pos]
     return SessionEstimate(x_out, pvar, steady_epochs)

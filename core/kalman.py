@@ -12,7 +12,7 @@ on the dense stacked state of :class:`~markovgps.core.design.BankDesign`.
 Missing measurements (no velocity, a 2-D fix without height) are exact: their
 rows of H are zeroed, so they get zero gain and add nothing to S beyond a
 placeholder variance. R is diagonal; its per-epoch values come from the caller
-(see :func:`markovgps.core.measurement.white_variances`).
+(see :class:`markovgps.core.measurement.GstScaler`).
 
 Two ways to run it:
 
@@ -45,15 +45,17 @@ from scipy.linalg.lapack import dposv as _dposv
 from .chi2 import chi2_quantile
 from .design import BankDesign
 from .errors import ModelError
-from .riccati import bank_run_covariances, covariance_step, run_ends
+from .riccati import (
+    ABSENT_VAR,
+    bank_run_covariances,
+    covariance_step,
+    epoch_spans,
+    joseph_covariance,
+)
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-#: Placeholder variance of a measurement row that is absent (its H row is zero).
-_ABSENT_VAR = 1.0
-#: Runs of identical epochs at least this long get their covariances in closed form.
-_MIN_CLOSED_RUN = 64
 #: The Joseph update is symmetric up to rounding; it is re-symmetrised this often.
 _SYMMETRISE_EVERY = 16
 
@@ -189,6 +191,15 @@ class KalmanBank:
         self._last_key = None
         self.started = False
 
+    def start_from(self, x: FloatArray, P: FloatArray) -> None:
+        """Take (``x`` (N,), ``P`` (N, N)) as the prior of the next epoch, which then only
+        updates (no prediction): a saved state already predicted to that epoch."""
+        self._leave_steady()
+        self._x = np.array(x, dtype=np.float64)
+        self.P = np.asfortranarray(P, dtype=np.float64)
+        self._last_key = None
+        self.started = False
+
     def shift_position(self, delta_m: FloatArray) -> None:
         """Add ``delta_m`` (axes,) to the position estimates (a change of the frame's origin)."""
         self._leave_steady()
@@ -300,7 +311,7 @@ class KalmanBank:
                 masked = (np.asfortranarray(self._H * active[:, None]), int(active.sum()))
                 self._masked[rows] = masked
             H, dof = masked
-            rm = np.where(active, r, _ABSENT_VAR)
+            rm = np.where(active, r, ABSENT_VAR)
             z = np.where(active, z, 0.0)
         if dof == 0:  # nothing measured: the prediction is the estimate
             self._x, self.P = x_pred, P_pred
@@ -316,14 +327,8 @@ class KalmanBank:
             return StepReport(nis, dof, False, reinit, y)
         KT, HP, chol, y, nis = up
         x = _dgemv(1.0, KT, y, 1.0, x_pred, 0, 1, 0, 1, 1)  # x_pred + K y (trans=1)
-        # Joseph form, P = (I - K H) P_pred (I - K H)^T + K R K^T, multiplied out in an order
-        # that needs three products: A = (I - K H) P_pred = P_pred - K (H P_pred), then
-        # P = A - A H^T K^T + K R K^T = A + (R K^T - H A^T)^T K^T. It is the same expression
-        # for any K (no use is made of K being optimal), so it keeps the Joseph form's
-        # first-order insensitivity to errors in K.
-        A = _dgemm(-1.0, KT, HP, 1.0, P_pred, 1)  # c = P_pred is copied, not written
-        rkt = _dgemm(1.0, self._r_full, KT)  # R K^T: R as a matrix, from _update
-        P = _dgemm(1.0, _dgemm(-1.0, H, A, 1.0, rkt, 0, 1, 1), KT, 1.0, A, 1, 0, 1)
+        # the Joseph form (core/riccati.py); R K^T with R as a matrix, from _update
+        P = joseph_covariance(P_pred, KT, HP, H, _dgemm(1.0, self._r_full, KT))
         self._since_symmetrised += 1
         if self._since_symmetrised >= _SYMMETRISE_EVERY:
             P += P.T  # numpy buffers the overlapping operands
@@ -469,7 +474,8 @@ def gain_schedule(
 
     ``dt_s[0]`` is ignored (epoch 0 starts from the prior); ``r`` is (m,) or
     (T, m); ``active`` (T, m) marks measured rows (all when ``None``). A run of at
-    least ``_MIN_CLOSED_RUN`` identical epochs (dt, R, all rows) is computed at once
+    least :data:`~markovgps.core.riccati.MIN_CLOSED_RUN` identical epochs (dt, R, all rows) is
+    computed at once
     (:func:`~markovgps.core.riccati.bank_run_covariances`), the other epochs by
     :func:`~markovgps.core.riccati.covariance_step`.
     """
@@ -484,39 +490,18 @@ def gain_schedule(
     Ks = np.empty((T, N, m))
     P_pred = np.empty((T, N, N))
     P_filt = np.empty((T, N, N))
-    transitions: dict[float, tuple[FloatArray, FloatArray]] = {}
-    H = design.H
-    no_noise = np.zeros((N, N))
-    last_rows: tuple[bytes, bytes] | None = None
-    Hm = rm = H
-    full: NDArray[np.bool_] = np.asarray(act.all(axis=1))
-    run_end = run_ends(np.asarray(dt_s, dtype=np.float64), r_t, full)
-    k = 0
-    while k < T:
-        if k == 0:
-            phi, q = np.eye(N), no_noise
-        else:
-            key = round(float(dt_s[k]), 6)
-            if key not in transitions:
-                transitions[key] = _fortran_transition(design, key)
-            phi, q = transitions[key]
-            end = int(run_end[k])
-            if key > 0.0 and full[k] and end - k >= _MIN_CLOSED_RUN:
-                run = bank_run_covariances(design, phi, q, r_t[k], P, end - k)
-                if run is not None:  # the whole run at once (core/riccati.py)
-                    Ks[k:end], P_pred[k:end], P_filt[k:end] = run
-                    phis[k:end] = phi
-                    P = P_filt[end - 1]
-                    k = end
-                    continue
-        rows = (act[k].tobytes(), r_t[k].tobytes())
-        if rows != last_rows:
-            Hm = np.asfortranarray(H * act[k][:, None])
-            rm = np.where(act[k], r_t[k], _ABSENT_VAR)
-            last_rows = rows
-        K, Pp, P = covariance_step(phi, q, P, Hm, rm)
-        phis[k], Ks[k], P_pred[k], P_filt[k] = phi, K, Pp, P
-        k += 1
+    for span in epoch_spans(design, np.asarray(dt_s, dtype=np.float64), r_t, act):
+        k, end = span.start, span.end
+        phis[k:end] = span.phi
+        if span.run:
+            run = bank_run_covariances(design, span.phi, span.q, span.r, P, end - k)
+            if run is not None:  # the whole run at once (core/riccati.py)
+                Ks[k:end], P_pred[k:end], P_filt[k:end] = run
+                P = P_filt[end - 1]
+                continue
+        for j in range(k, end):
+            Ks[j], P_pred[j], P = covariance_step(span.phi, span.q, P, span.H, span.r)
+            P_filt[j] = P
     return GainSchedule(design, phis, Ks, P_pred, P_filt, act, x0)
 
 

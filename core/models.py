@@ -189,21 +189,6 @@ def error_transition(model: ErrorModel, dt_s: float) -> tuple[FloatArray, FloatA
     return phi, np.array([[q11, q12], [q12, q22]])
 
 
-def augmented_transition(
-    vehicle: VehicleModel, error: ErrorModel, dt_s: float
-) -> tuple[FloatArray, FloatArray]:
-    """(Phi, Q) of the augmented state [x, x', u, u'] (4x4 each), MODEL.md section 5."""
-    phi_v, q_v = vehicle_transition(vehicle, dt_s)
-    phi_e, q_e = error_transition(error, dt_s)
-    phi = np.zeros((4, 4))
-    q = np.zeros((4, 4))
-    phi[:2, :2] = phi_v
-    phi[2:, 2:] = phi_e
-    q[:2, :2] = q_v
-    q[2:, 2:] = q_e
-    return phi, q
-
-
 def van_loan(A: FloatArray, noise_density: float, dt_s: float) -> tuple[FloatArray, FloatArray]:
     """(Phi, Q) by Van Loan's method for noise input G = e_n (the last state), MODEL.md 4.
 

@@ -1,7 +1,11 @@
-"""The covariance recursion on its own: one exact step, and the closed form over a run.
+"""The covariance recursion on its own: one exact step, and its closed forms.
 
-:func:`covariance_step` is one exact step (Joseph form), for gain schedules and the
-batch path's irregular epochs.
+:func:`joseph_covariance` is the one Joseph-form update (the online step, the gain
+schedules, the batch path and the studies use it); :func:`covariance_step` one exact step,
+for gain schedules and the batch path's irregular epochs; :func:`epoch_spans` the one walk
+over a session's epochs that finds the runs of identical epochs. Two closed forms: over a
+whole run at once (below), and at a single epoch count for any model by doubling
+(:func:`riccati_position_var`, which the self-calibration's swap decisions use).
 
 The gains of a Kalman filter depend only on dt, R and which rows are
 measured, not on the data. Over a run of epochs with the same (dt, R, all
@@ -33,6 +37,7 @@ position with no process noise). numpy and BLAS only: the daemon imports it.
 from __future__ import annotations
 
 import functools
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,7 +46,7 @@ from numpy.typing import NDArray
 from scipy.linalg.blas import dgemm as _dgemm
 from scipy.linalg.lapack import dposv as _dposv
 
-from .design import BankDesign
+from .design import AxisDesign, BankDesign, VelocityModel
 from .errors import ModelError
 
 FloatArray = NDArray[np.float64]
@@ -54,6 +59,30 @@ _SETTLE_STRIDE = 256
 _MAX_CONDITION = 1e8
 #: The closed form must agree with exact steps to this relative tolerance.
 _CHECK_RTOL = 1e-8
+
+
+def joseph_covariance(
+    P_pred: FloatArray, KT: FloatArray, HP: FloatArray, H: FloatArray, RKT: FloatArray
+) -> FloatArray:
+    """The Joseph-form update of the covariance, the one used everywhere:
+
+        P = (I - K H) P_pred (I - K H)^T + K R K^T,
+
+    multiplied out so that it needs three products: A = (I - K H) P_pred = P_pred - K (H
+    P_pred), then P = A - A H^T K^T + K R K^T = A + (R K^T - H A^T)^T K^T. It is the same
+    expression for any K (no use is made of K being optimal), so it keeps the Joseph form's
+    first-order insensitivity to errors in K.
+
+    ``P_pred`` (N, N), ``KT`` = K^T (m, N), ``HP`` = H P_pred (m, N), ``H`` (m, N) and
+    ``RKT`` = R K^T (m, N); Fortran-ordered 2-D arrays go through BLAS directly (the
+    online step), stacks (..., N, N) through numpy's batched products (the studies).
+    """
+    if P_pred.ndim == 2:
+        A = _dgemm(-1.0, KT, HP, 1.0, P_pred, 1)  # c = P_pred is copied, not written
+        inner = _dgemm(-1.0, H, A, 1.0, RKT, 0, 1, 1)  # R K^T - H A^T, in RKT's buffer
+        return np.asarray(_dgemm(1.0, inner, KT, 1.0, A, 1, 0, 1))  # inner^T K^T + A
+    A = P_pred - np.swapaxes(KT, -1, -2) @ HP
+    return np.asarray(A + np.swapaxes(RKT - H @ np.swapaxes(A, -1, -2), -1, -2) @ KT)
 
 
 def covariance_step(
@@ -74,9 +103,7 @@ def covariance_step(
     _, KT, info = _dposv(S, HP, 1, 1)  # lower, overwrite_a
     if info != 0:
         raise ModelError(f"innovation covariance is not positive definite (dposv info={info})")
-    ikh = _dgemm(-1.0, KT, H, 1.0, _eye_f(P.shape[0]), 1)
-    krk = _dgemm(1.0, KT * r[:, None], KT, 0.0, None, 1)
-    P_filt = _dgemm(1.0, _dgemm(1.0, ikh, P_pred), ikh, 1.0, krk, 0, 1, 1)
+    P_filt = joseph_covariance(P_pred, KT, HP, H, np.asfortranarray(KT * r[:, None]))
     P_filt += P_filt.T
     P_filt *= 0.5
     return KT.T, P_pred, P_filt
@@ -304,6 +331,72 @@ def run_ends(dt_s: FloatArray, r: FloatArray, full: NDArray[np.bool_]) -> IntArr
     return np.asarray(np.append(starts[1:], T)[np.cumsum(~same) - 1], dtype=np.intp)
 
 
+#: A run shorter than this is stepped: the closed form's set-up costs more than the steps.
+MIN_CLOSED_RUN = 64
+#: The variance given to an absent row (its H row is zeroed, so the value does not matter).
+ABSENT_VAR = 1.0
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class EpochSpan:
+    """Epochs ``start .. end - 1`` of a session that share one step: the transition ``phi``,
+    ``q`` (identity and zero for epoch 0, which has no prediction), ``H`` with the absent
+    rows zeroed, the row variances ``r`` (absent rows at :data:`ABSENT_VAR`) and ``active``
+    (m,), the measured rows. ``run`` is True for a run of at least :data:`MIN_CLOSED_RUN`
+    identical, fully measured epochs (the closed form may take it); otherwise the span is
+    one epoch."""
+
+    start: int
+    end: int
+    phi: FloatArray
+    q: FloatArray
+    H: FloatArray
+    r: FloatArray
+    active: NDArray[np.bool_]
+    run: bool
+
+
+def epoch_spans(
+    design: BankDesign, dt_s: FloatArray, r: FloatArray, active: NDArray[np.bool_]
+) -> Iterator[EpochSpan]:
+    """The one walk over a session's epochs for the covariance recursion (the gain schedule
+    and the batch filter): ``dt_s`` (T,), ``r`` (T, m), ``active`` (T, m). Transitions are
+    computed once per distinct dt (to 1 us); H and R once per pattern of absent rows."""
+    T, N = int(dt_s.shape[0]), design.n_states
+    full: NDArray[np.bool_] = np.asarray(active.all(axis=1))
+    run_end = run_ends(np.asarray(dt_s, dtype=np.float64), r, full)
+    H_full = np.asfortranarray(design.H)
+    transitions: dict[float, tuple[FloatArray, FloatArray]] = {}
+    masked: dict[bytes, FloatArray] = {}
+    eye, zero = np.eye(N, order="F"), np.zeros((N, N), order="F")
+    k = 0
+    while k < T:
+        if k == 0:
+            phi, q = eye, zero
+        else:
+            key = round(float(dt_s[k]), 6)
+            if key not in transitions:
+                phi_c, q_c = design.transition(key)  # Fortran order for the BLAS calls
+                transitions[key] = (np.asfortranarray(phi_c), np.asfortranarray(q_c))
+            phi, q = transitions[key]
+            end = int(run_end[k])
+            if key > 0.0 and full[k] and end - k >= MIN_CLOSED_RUN:
+                yield EpochSpan(k, end, phi, q, H_full, r[k], active[k], True)
+                k = end
+                continue
+        rows = active[k]
+        if full[k]:
+            Hk, rk = H_full, r[k]
+        else:
+            mask = rows.tobytes()
+            cached = masked.get(mask)
+            if cached is None:
+                cached = masked[mask] = np.asfortranarray(H_full * rows[:, None])
+            Hk, rk = cached, np.where(rows, r[k], ABSENT_VAR)
+        yield EpochSpan(k, k + 1, phi, q, Hk, rk, rows, False)
+        k += 1
+
+
 def bank_run_covariances(
     design: BankDesign, phi: FloatArray, q: FloatArray, r: FloatArray, P_prev: FloatArray,
     length: int,
@@ -340,3 +433,50 @@ def bank_run_covariances(
         P_pred[:, s, s] = Pp
         K[:, s, rows] = (Pf.reshape(-1, n) @ ric.gain_of_cov).reshape(length, n, 2)
     return K, P_pred, P_filt
+
+
+# --------------------------------------------------------------------------
+# The Riccati recursion at one epoch count, for any model (doubling)
+# --------------------------------------------------------------------------
+
+_Lft = tuple[FloatArray, FloatArray, FloatArray]
+
+
+def _compose(second: _Lft, first: _Lft) -> _Lft:
+    """(A, G, H) of second o first, each map P -> H + A P (I + G P)^-1 A^T."""
+    a2, g2, h2 = second
+    a1, g1, h1 = first
+    m = np.linalg.inv(np.eye(a1.shape[0]) + h1 @ g2)
+    return a2 @ m @ a1, g1 + a1.T @ g2 @ m @ a1, h2 + a2 @ m @ h1 @ a2.T
+
+
+def riccati_position_var(
+    axis: AxisDesign, velocity: VelocityModel, dt_s: float, r: FloatArray, epochs: int
+) -> float:
+    """The filter's position variance (m^2) after ``epochs`` updates of a regular run.
+
+    One axis, fixed ``dt_s`` and row variances ``r`` (2,), all rows measured, from the
+    axis's prior (no prediction before the first update). The Riccati map
+    P -> Q + Phi P (I + G P)^-1 Phi^T, G = H^T R^-1 H, is a linear-fractional map whose
+    powers compose in closed form, so epoch n costs O(log n) small products.
+    """
+    if epochs < 1:
+        raise ModelError(f"epochs must be >= 1, got {epochs}")
+    phi, q = axis.transition(dt_s)
+    H = axis.measurement_matrix(velocity)
+    g = H.T @ (H / np.asarray(r, dtype=np.float64)[:, None])
+    n = phi.shape[0]
+    power: _Lft = (phi, g, q)
+    acc: _Lft = (np.eye(n), np.zeros((n, n)), np.zeros((n, n)))
+    k = epochs - 1
+    while k:
+        if k & 1:
+            acc = _compose(power, acc)
+        k >>= 1
+        if k:
+            power = _compose(power, power)
+    _, p0 = axis.prior()
+    a, gg, h = acc
+    p_pred = h + a @ p0 @ np.linalg.solve(np.eye(n) + gg @ p0, a.T)
+    p_filt = np.linalg.solve(np.eye(n) + p_pred @ g, p_pred)
+    return float(p_filt[0, 0])

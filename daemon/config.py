@@ -31,7 +31,7 @@ import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import tomli_w
 
@@ -54,9 +54,6 @@ from markovgps.daemon.toml_schema import (
     tables_of,
 )
 from markovgps.drivers.sources import uri as device_uris
-
-if TYPE_CHECKING:
-    from markovgps.core.kalman import KalmanBank
 
 __all__ = [  # the API the daemon and the CLI use; the problem types are re-exported
     "AXES",
@@ -95,7 +92,6 @@ __all__ = [  # the API the daemon and the CLI use; the problem types are re-expo
     "error_models",
     "gst_scaler",
     "is_loopback",
-    "kalman_bank",
     "load_config",
     "load_daemon_config",
     "overrides_from_args",
@@ -685,14 +681,3 @@ def gst_scaler(cfg: Config) -> GstScaler:
     """
     sigma_p_m, sigma_v_mps = white_sigmas(cfg)
     return GstScaler(sigma_p_m, sigma_v_mps, cfg.measurement.gst_reference_time_s)
-
-
-def kalman_bank(cfg: Config) -> KalmanBank:
-    """A fresh online filter for ``cfg``: :func:`bank_design`, the gate and the outage limit."""
-    from markovgps.core.kalman import KalmanBank  # scipy: off the path of check-config
-
-    return KalmanBank(
-        bank_design(cfg),
-        gate_probability=cfg.filter.gate_probability_or_none,
-        outage_limit_s=cfg.filter.outage_limit_s,
-    )

@@ -29,9 +29,9 @@ GPS-UTC comes from GSOF 16 (when flagged valid), else ION/UTC ``delta_t_ls``,
 else the table in :mod:`~markovgps.drivers.gpstime`.
 
 :func:`split_frames` is a minimal frame splitter for tests and tools; the
-daemon uses ``framing.py``. Command packets and the ENQ/ACK handshake policy
-are in :mod:`~markovgps.drivers.dcol_link`, the encoder in
-:mod:`~markovgps.drivers.dcol_encode`.
+daemon uses ``framing.py``. :func:`encode_packet` frames one packet (the commands
+of :mod:`~markovgps.drivers.dcol_link`, whose ENQ/ACK handshake policy is there);
+the test vectors' record encoders are in the tests (``tests/dcol_encode.py``).
 
 Record 11 mapping: position type 0/1 (clock only, height only) -> NO_FIX,
 2/3 -> 2D, 4/5 -> 3D; type 5 (wide-area/network RTK) -> RTK fixed/float by
@@ -64,6 +64,10 @@ from .trimble_records import (
 )
 
 logger = logging.getLogger(__name__)
+
+#: What :meth:`DcolDecoder.feed` returns: fixes (record 11, GSOF), raw measurement epochs
+#: (record 17), ephemerides and ION/UTC parameters (0x55).
+DcolReport = Epoch | RawMeasurementEpoch | GpsEphemeris | IonUtc
 
 STX = 0x02
 ETX = 0x03
@@ -106,7 +110,7 @@ class DcolDecoder:
 
     def feed(
         self, status: int, packet_type: int, data: bytes, rx_time_s: float | None
-    ) -> list[object]:
+    ) -> list[DcolReport]:
         """Decode one good frame; the epochs/records it completes (often none)."""
         del status  # receiver status bits (low battery, roving) are not used
         self._bump("packets")
@@ -127,7 +131,7 @@ class DcolDecoder:
 
     # -- 0x57 ---------------------------------------------------------------
 
-    def _rawdata(self, data: bytes, rx_time_s: float | None) -> list[object]:
+    def _rawdata(self, data: bytes, rx_time_s: float | None) -> list[DcolReport]:
         if len(data) < 4:
             self._bump("bad_pages")
             return []
@@ -195,7 +199,7 @@ class DcolDecoder:
 
     # -- 0x40 ---------------------------------------------------------------
 
-    def _genout(self, data: bytes, rx_time_s: float | None) -> list[object]:
+    def _genout(self, data: bytes, rx_time_s: float | None) -> list[DcolReport]:
         if len(data) < 3:
             self._bump("bad_pages")
             return []
@@ -227,7 +231,7 @@ class DcolDecoder:
 
     # -- 0x55 ---------------------------------------------------------------
 
-    def _retsvdata(self, data: bytes) -> list[object]:
+    def _retsvdata(self, data: bytes) -> list[DcolReport]:
         if not data:
             raise ProtocolError("empty RETSVDATA")
         subtype = data[0]
@@ -283,6 +287,15 @@ def _rates_to_enu(rec: PositionRecord11) -> tuple[float, float, float]:
     north = rec.lat_rate_rad_per_s * (meridian_m + rec.alt_m)
     east = rec.lon_rate_rad_per_s * (prime_vertical_m + rec.alt_m) * math.cos(lat_rad)
     return east, north, rec.alt_rate_mps
+
+
+def encode_packet(packet_type: int, data: bytes = b"", status: int = 0) -> bytes:
+    """One DCOL frame, ``STX status type length data checksum ETX``; ``data`` is at most
+    255 bytes (the commands the link sends a receiver, :mod:`.dcol_link`)."""
+    if len(data) > 255:
+        raise ProtocolError(f"DCOL data of {len(data)} bytes exceeds 255")
+    checksum = (status + packet_type + len(data) + sum(data)) & 0xFF
+    return bytes((STX, status, packet_type, len(data))) + data + bytes((checksum, ETX))
 
 
 def split_frames(buf: bytes) -> tuple[list[tuple[int, int, bytes]], int]:

@@ -42,7 +42,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
-from .dcol_encode import encode_packet
+from .dcol import encode_packet
 
 ENQ = 0x05
 ACK = 0x06

@@ -21,22 +21,20 @@ stream, or a receiver that went quiet). ``on_frame``, when set, is called with e
 from __future__ import annotations
 
 import logging
-import os
 import struct
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import date
-from pathlib import Path
 
 from markovgps.core.errors import ProtocolError
 
 from .assembler import NmeaAssembler, cycle_key
-from .dcol import DcolDecoder
-from .epoch import Discards
-from .framing import Frame, Framer
-from .gpsd_log import parse_date_comment, parse_gpsd_log
+from .dcol import DcolDecoder, DcolReport
+from .epoch import Discards, Epoch
+from .framing import Frame, Framer, Protocol
+from .gpsd_log import parse_date_comment
 from .nmea import parse_sentence, sentence_address
-from .recording import looks_like_recording, read_recording
+from .sky import Sky
 from .tsip import TsipDecoder
 
 log = logging.getLogger(__name__)
@@ -54,6 +52,11 @@ class LinkEvent:
     device: str
     kind: str
     rx_time_s: float | None
+
+
+#: What the decoder returns: fixes, satellite views, DCOL link replies, and the Data
+#: Collector's other records (raw measurements, ephemerides).
+Report = Epoch | Sky | LinkEvent | DcolReport
 
 
 @dataclass(slots=True)
@@ -106,14 +109,14 @@ class StreamDecoder:
         self.nmea.set_date_hint(hint)
         self.tsip.set_date_hint(hint)
 
-    def feed(self, chunk: bytes, rx_time_s: float | None = None) -> list[object]:
+    def feed(self, chunk: bytes, rx_time_s: float | None = None) -> list[Report]:
         """Reports completed by ``chunk`` (received at ``rx_time_s``, POSIX seconds)."""
         frames = self.framer.feed(chunk, rx_time_s)
         if not frames:
             return []
         return self._decode(frames)
 
-    def flush(self, *, end_of_stream: bool = True) -> list[object]:
+    def flush(self, *, end_of_stream: bool = True) -> list[Report]:
         """Emit the pending epochs.
 
         At the end of the stream (the default) the framer gives up on an incomplete frame
@@ -145,15 +148,15 @@ class StreamDecoder:
             self.nmea.discards = discards
             self.tsip.discards = discards
 
-    def _decode(self, frames: list[Frame]) -> list[object]:
-        reports: list[object] = []
+    def _decode(self, frames: list[Frame]) -> list[Report]:
+        reports: list[Report] = []
         on_frame = self.on_frame
         for frame in frames:
             if on_frame is not None:
                 on_frame(frame)
             self._update_discards(frame)
             protocol = frame.protocol
-            if protocol == "nmea":
+            if protocol is Protocol.NMEA:
                 payload = frame.payload
                 try:
                     record = parse_sentence(payload)
@@ -162,9 +165,9 @@ class StreamDecoder:
                     log.debug("%s: NMEA sentence skipped: %s", self.device, exc)
                     continue
                 reports.extend(self.nmea.add(record, self._cycle_key(payload)))
-            elif protocol in {"tsip", "tsip1"}:
+            elif protocol is Protocol.TSIP or protocol is Protocol.TSIP1:
                 reports.extend(self.tsip.add(frame))
-            elif protocol == "dcol":
+            elif protocol is Protocol.DCOL:
                 payload = frame.payload
                 try:
                     reports.extend(
@@ -173,29 +176,12 @@ class StreamDecoder:
                 except (ProtocolError, ValueError, IndexError, struct.error) as exc:
                     self._unparsed += 1
                     log.warning("%s: DCOL packet 0x%02X skipped: %s", self.device, payload[1], exc)
-            elif protocol == "comment":
+            elif protocol is Protocol.COMMENT:
                 hint = parse_date_comment(frame.payload)
                 if hint is not None:
                     self.set_date_hint(hint)
-            elif protocol == "link":
+            elif protocol is Protocol.LINK:
                 self._link_events += 1
                 kind = LINK_NAMES[frame.raw[0]]
                 reports.append(LinkEvent(self.device, kind, frame.rx_time_s))
         return reports
-
-
-def read_session_file(
-    path: str | os.PathLike[str],
-) -> tuple[date | None, Iterator[tuple[bytes, float | None]]]:
-    """The date hint and the (bytes, receive time) chunks of a recorded session file.
-
-    One of our recordings (chunks with their receive times), a gpsd ``.log`` (its ``#``
-    header read for ``# Date:``, the body as one chunk) or a plain capture; the chunks go
-    to :meth:`StreamDecoder.feed` as a live source's would.
-    """
-    data = Path(path).read_bytes()
-    if looks_like_recording(data[:32]):
-        _, chunks = read_recording(path)
-        return None, iter([(chunk.data, chunk.rx_time_s) for chunk in chunks])
-    log = parse_gpsd_log(data)
-    return log.date_hint, iter([(log.body, None)])

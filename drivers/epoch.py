@@ -10,7 +10,13 @@ Units are in the names: degrees, metres, metres per second, seconds.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
+
+
+def track_deg(east_mps: float, north_mps: float) -> float:
+    """Course over ground, degrees clockwise from true north in [0, 360), of a velocity."""
+    return math.degrees(math.atan2(east_mps, north_mps)) % 360.0
 
 
 class FixMode(enum.IntEnum):
@@ -53,7 +59,7 @@ class ReceiverSigmas:
     """The receiver's own 1-sigma error estimates (NMEA GST, GSOF 12, TSIP).
 
     These estimate the receiver's *total* error, slowly varying part included;
-    the filter uses them only to scale its white-noise R (see core/filters.py).
+    the filter uses them only to scale its white-noise R (see core/measurement.py).
     """
 
     rms_m: float | None = None  # RMS of the pseudorange residuals (GST field 2)
@@ -108,3 +114,36 @@ class Epoch:
     def has_position(self) -> bool:
         """True when the epoch carries a horizontal position and a 2D/3D fix."""
         return self.mode >= FixMode.FIX_2D and self.lat_deg is not None and self.lon_deg is not None
+
+    @property
+    def height_m(self) -> float | None:
+        """The height the filter works in, m: above the ellipsoid where the receiver gave it or
+        a geoid separation (MSL + separation), else MSL as given; None without either."""
+        if self.alt_hae_m is not None:
+            return self.alt_hae_m
+        if self.alt_msl_m is not None:
+            return self.alt_msl_m + (self.geoid_sep_m or 0.0)
+        return None
+
+    def heights_m(self) -> tuple[float | None, float | None, float | None]:
+        """(height above the ellipsoid, above MSL, geoid separation), m: each one the receiver
+        did not give is completed from the other two (HAE = MSL + separation)."""
+        hae, msl, sep = self.alt_hae_m, self.alt_msl_m, self.geoid_sep_m
+        if msl is None and hae is not None and sep is not None:
+            msl = hae - sep
+        if hae is None and msl is not None and sep is not None:
+            hae = msl + sep
+        if sep is None and hae is not None and msl is not None:
+            sep = hae - msl
+        return hae, msl, sep
+
+    def velocity_enu_mps(self) -> tuple[float, float, float]:
+        """(east, north, up) m/s: ``vel_enu_mps``, else speed and track (true, from north)
+        and climb turned into east/north/up; NaN for what the receiver did not give."""
+        if self.vel_enu_mps is not None:
+            return self.vel_enu_mps
+        e = n = math.nan
+        if self.speed_mps is not None and self.track_deg is not None:
+            t = math.radians(self.track_deg)
+            e, n = self.speed_mps * math.sin(t), self.speed_mps * math.cos(t)
+        return e, n, math.nan if self.climb_mps is None else self.climb_mps

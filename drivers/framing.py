@@ -49,6 +49,7 @@ internal buffer never exceeds :data:`MAX_BUFFER_BYTES` (``Framer.buffered_bytes`
 
 from __future__ import annotations
 
+import enum
 import re
 from dataclasses import dataclass, field
 
@@ -121,6 +122,17 @@ _NEED_MORE = -1  # candidate incomplete: wait for more bytes
 _REJECT = -2  # candidate is not a frame: discard its start byte and rescan
 
 
+class Protocol(enum.StrEnum):
+    """What a frame is (``Frame.protocol``; see the module docstring for each)."""
+
+    NMEA = "nmea"
+    TSIP = "tsip"
+    TSIP1 = "tsip1"
+    DCOL = "dcol"
+    LINK = "link"
+    COMMENT = "comment"
+
+
 @dataclass(frozen=True, slots=True)
 class Frame:
     """One recognised frame.
@@ -132,7 +144,7 @@ class Frame:
     recognised (so they do not depend on how the stream was chunked).
     """
 
-    protocol: str
+    protocol: Protocol
     raw: bytes
     payload: bytes
     rx_time_s: float | None = None
@@ -201,7 +213,7 @@ class Framer:
     def _emit(
         self,
         frames: list[Frame],
-        protocol: str,
+        protocol: Protocol,
         raw: bytes,
         payload: bytes,
         rx_time_s: float | None,
@@ -239,7 +251,7 @@ class Framer:
             elif c == 0x23:  # '#'
                 end = self._comment(frames, start, rx_time_s)
             elif boundary:  # ACK / NAK / ENQ between frames
-                self._emit(frames, "link", bytes(buf[start : start + 1]), b"", rx_time_s)
+                self._emit(frames, Protocol.LINK, bytes(buf[start : start + 1]), b"", rx_time_s)
                 end = start + 1
             else:  # the same byte values inside garbage are garbage
                 end = _REJECT
@@ -272,7 +284,7 @@ class Framer:
                 self.stats.bad_checksums += 1
                 self._discard(end - start)
                 return end
-            self._emit(frames, "nmea", bytes(buf[start:end]), body, rx_time_s)
+            self._emit(frames, Protocol.NMEA, bytes(buf[start:end]), body, rx_time_s)
             return end
         newline = buf.find(b"\n", start, start + NMEA_MAX_BYTES)
         if newline < 0:
@@ -302,7 +314,7 @@ class Framer:
         line = _COMMENT_LINE.match(buf, start, start + COMMENT_MAX_BYTES)
         if line is not None:
             end = line.end()
-            self._emit(frames, "comment", bytes(buf[start:end]), line.group(1), rx_time_s)
+            self._emit(frames, Protocol.COMMENT, bytes(buf[start:end]), line.group(1), rx_time_s)
             return end
         if len(buf) - start < COMMENT_MAX_BYTES and _plausible_text(buf, start + 1):
             return _NEED_MORE
@@ -354,7 +366,7 @@ class Framer:
         protocol = _tsip_protocol(payload)
         if protocol is None:
             return _REJECT
-        if protocol == _BAD_CHECKSUM:
+        if not isinstance(protocol, Protocol):  # _BAD_CHECKSUM
             self.stats.bad_checksums += 1
             return _REJECT
         self._emit(frames, protocol, bytes(buf[start:end]), payload, rx_time_s)
@@ -376,7 +388,7 @@ class Framer:
             self.stats.bad_checksums += 1
             return _REJECT
         raw = bytes(buf[start:end])
-        self._emit(frames, "dcol", raw, raw[1:-2], rx_time_s)
+        self._emit(frames, Protocol.DCOL, raw, raw[1:-2], rx_time_s)
         return end
 
 
@@ -396,7 +408,7 @@ def _tsip_max_payload(packet_id: int) -> int:
     return 1 + max(longest, 43 if packet_id == 0xBB else 0)
 
 
-def _tsip_protocol(payload: bytes) -> str | None:
+def _tsip_protocol(payload: bytes) -> Protocol | str | None:
     """``"tsip1"``, ``"tsip"``, :data:`_BAD_CHECKSUM` (a TSIP v1 packet whose checksum
     fails) or ``None`` (not a TSIP packet) for an unstuffed payload."""
     packet_id = payload[0]
@@ -407,7 +419,7 @@ def _tsip_protocol(payload: bytes) -> str | None:
         checksum = 0
         for byte in payload:
             checksum ^= byte
-        return "tsip1" if checksum == 0 else _BAD_CHECKSUM
+        return Protocol.TSIP1 if checksum == 0 else _BAD_CHECKSUM
     expected = TSIP_LENGTHS.get(packet_id)
     if expected is None:
         return None
@@ -418,4 +430,4 @@ def _tsip_protocol(payload: bytes) -> str | None:
         ok = expected[0] <= data_len <= expected[1]
         if packet_id == 0x47:
             ok = ok and (data_len - 1) % 5 == 0
-    return "tsip" if ok else None
+    return Protocol.TSIP if ok else None

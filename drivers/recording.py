@@ -28,6 +28,7 @@ import time
 import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
+from datetime import date
 from pathlib import Path
 from typing import BinaryIO
 
@@ -320,6 +321,17 @@ class RecordingTee(ByteSource):
     @property
     def live(self) -> bool:
         return self._inner.live
+
+    @property
+    def date_hint(self) -> date | None:
+        return self._inner.date_hint
+
+    @property
+    def has_truth(self) -> bool:
+        return self._inner.has_truth
+
+    def truth(self, time_s: float) -> tuple[float, float, float] | None:
+        return self._inner.truth(time_s)
 
     def open(self) -> None:
         self._inner.open()

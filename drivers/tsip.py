@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 from datetime import date
 
 from .epoch import Discards, Dops, Epoch, FixMode, FixStatus
-from .framing import Frame
+from .framing import Frame, Protocol
 from .gpstime import (
     GPS_EPOCH_UNIX_S,
     LEAP_SECONDS,
@@ -139,7 +139,7 @@ class TsipDecoder:
         payload = frame.payload
         out: list[Epoch | Sky] = []
         try:
-            if frame.protocol == "tsip1":
+            if frame.protocol is Protocol.TSIP1:
                 key = f"{payload[0]:02X}-{payload[1]:02X}"
                 self._tsip1(payload, out)
             else:

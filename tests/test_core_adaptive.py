@@ -1,4 +1,4 @@
-"""The self-calibrating filter (core/adaptive.py) and its study (core/adaptive_study.py)."""
+"""The self-calibrating filter (core/adaptive.py) and its study (core/studies/adaptive_study.py)."""
 
 from __future__ import annotations
 
@@ -19,21 +19,21 @@ from markovgps.core.adaptive import (
     LagSums,
     fit_variogram,
     refit_axes,
-    riccati_position_var,
     whittle_log_se,
     widen_for_swap,
 )
-from markovgps.core.adaptive_study import (
+from markovgps.core.design import AxisDesign, BankDesign, VelocityModel
+from markovgps.core.errors import ModelError
+from markovgps.core.kalman import gain_schedule
+from markovgps.core.models import ErrorModel
+from markovgps.core.riccati import riccati_position_var
+from markovgps.core.studies.adaptive_study import (
     run_adaptive,
     run_adaptive_batch,
     run_study,
     study_json,
 )
-from markovgps.core.comparison import SCENARIOS, Scenario
-from markovgps.core.design import AxisDesign, BankDesign, VelocityModel
-from markovgps.core.errors import ModelError
-from markovgps.core.kalman import gain_schedule
-from markovgps.core.models import ErrorModel
+from markovgps.core.studies.comparison import SCENARIOS, Scenario
 
 QS = SCENARIOS["quasi-static"]
 VD = SCENARIOS["vehicle-doppler"]

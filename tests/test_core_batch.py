@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from test_core_filters import QS, VD, _sessions
 
-from markovgps.core.batch import _affine_scan, filter_session
+from markovgps.core.batch import affine_scan, filter_session
 from markovgps.core.design import AxisDesign, BankDesign
 from markovgps.core.kalman import gain_schedule, run_schedule
 from markovgps.core.models import ErrorModel, VehicleModel
@@ -66,7 +66,7 @@ def test_the_two_level_scan_equals_stepping(length: int) -> None:
     for j in range(length):
         x = A[j] @ x + b[j]
         want[j] = x
-    assert np.allclose(_affine_scan(A, b, x0), want, rtol=1e-10, atol=1e-10)
+    assert np.allclose(affine_scan(A, b, x0), want, rtol=1e-10, atol=1e-10)
 
 
 def test_a_day_equals_the_exact_filter() -> None:

@@ -9,8 +9,8 @@ import sys
 import numpy as np
 
 from markovgps.core.chi2 import chi2_cdf, chi2_quantile
-from markovgps.core.comparison import AXES, FILTERS, SCENARIOS, compare
 from markovgps.core.measurement import GstScaler
+from markovgps.core.studies.comparison import AXES, FILTERS, SCENARIOS, compare
 
 
 def test_quasi_static_comparison_is_honest() -> None:

@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from markovgps.core.comparison import SCENARIOS
 from markovgps.core.covariance_analysis import position_error_variance
 from markovgps.core.design import AxisDesign, BankDesign, VelocityModel
 from markovgps.core.kalman import KalmanBank, gain_schedule, run_schedule
 from markovgps.core.models import ErrorModel, VehicleModel
 from markovgps.core.simulation import truth_prior_covariance
 from markovgps.core.smoother import smooth, smoother_gains
+from markovgps.core.studies.comparison import SCENARIOS
 
 QS = SCENARIOS["quasi-static"]
 VD = SCENARIOS["vehicle-doppler"]

@@ -9,7 +9,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from markovgps.core.comparison import PAPER_TABLE2
 from markovgps.core.errors import ModelError
 from markovgps.core.models import (
     ErrorModel,
@@ -18,6 +17,7 @@ from markovgps.core.models import (
     van_loan,
     vehicle_transition,
 )
+from markovgps.core.studies.comparison import PAPER_TABLE2
 
 RATES = [1e-4, 0.0122, 0.05, 0.5, 3.0]
 DTS = [1e-3, 0.1, 1.0, 2.5, 10.0, 60.0]

@@ -28,6 +28,7 @@ from markovgps.daemon.config import (
     load_config,
     load_daemon_config,
 )
+from markovgps.daemon.tracking.build import filter_from_config
 from markovgps.drivers.sources.uri import SerialSettings, TcpSettings
 
 REPO = Path(__file__).resolve().parents[1]
@@ -412,9 +413,9 @@ def test_conversions_to_the_core(tmp_path: Path) -> None:
     scaler = cfgmod.gst_scaler(cfg)
     assert scaler.nominal == pytest.approx([0.25, 0.0025, 0.36, 0.0036, 0.49, 0.0049])
     assert scaler.reference_time_s == 600.0
-    bank = cfgmod.kalman_bank(cfg)
+    bank = filter_from_config(cfg).bank
     assert bank.gate_probability is None and bank.outage_limit_s == 12.0
-    assert cfgmod.kalman_bank(DEFAULTS).gate_probability == 0.9999
+    assert filter_from_config(DEFAULTS).bank.gate_probability == 0.9999
     static = cfgmod.bank_design(load_config(write(tmp_path, '[motion]\nmodel = "static"\n')))
     assert static.axes[0].vehicle.sigma_x_mps == 0.0  # the core accepts a still antenna
 

@@ -19,9 +19,8 @@ from conftest import REPO_ROOT
 from markovgps.daemon.config import Overrides, load_daemon_config
 from markovgps.daemon.service.pipeline import Pipeline
 from markovgps.daemon.service.server import GpsdServer
-from markovgps.daemon.service.service import make_filter
+from markovgps.daemon.tracking.build import filter_from_config
 from markovgps.daemon.tracking.fix_filter import FixFilter
-from markovgps.drivers.epoch import Epoch
 from markovgps.drivers.nmea_out import gga_sentence, gst_sentence, rmc_sentence
 from markovgps.drivers.sources import Backoff, open_source
 from markovgps.drivers.sources.base import ByteSource, Chunk
@@ -66,7 +65,9 @@ async def _until(condition: Callable[[], bool], what: str) -> None:
 
 
 def _filter() -> FixFilter:
-    return make_filter(load_daemon_config(REPO_ROOT / "config" / "markovgps.toml", Overrides()))
+    return filter_from_config(
+        load_daemon_config(REPO_ROOT / "config" / "markovgps.toml", Overrides())
+    )
 
 
 def test_a_serial_source_is_read_by_the_event_loop_until_it_is_unplugged() -> None:
@@ -82,28 +83,21 @@ def test_a_serial_source_is_read_by_the_event_loop_until_it_is_unplugged() -> No
             f"serial:{os.ttyname(slave)}?baud=38400", backoff=Backoff(0.05), on_state=on_state
         )
         pipeline = Pipeline(source, server, _filter())
-        thread_items: list[object] = []
-        thread_on_item = pipeline._on_item
-
-        def on_item(item: Chunk | Epoch) -> None:  # the thread's hand-off, counted
-            thread_items.append(item)
-            thread_on_item(item)
-
-        pipeline._on_item = on_item  # type: ignore[method-assign]
         pipeline.start()
         try:
-            await _until(lambda: pipeline._watched_fd is not None, "the loop to watch the fd")
-            assert pipeline._watched_fd == source.fileno()
+            await _until(lambda: pipeline.loop_fd is not None, "the loop to watch the fd")
+            assert pipeline.loop_fd == source.fileno()
             start_s = float(int(time.time()))
             for k in range(5):
                 os.write(master, _epoch(start_s + 0.1 * k))
                 await asyncio.sleep(0.03)
             await _until(lambda: len(server.tpvs) >= 4, "TPVs")
-            assert not thread_items  # every chunk came through the event loop
+            assert pipeline.counters.thread_items == 0  # every chunk came through the loop
+            assert pipeline.counters.loop_items >= 5
             assert pipeline.active and pipeline.reader_alive
             os.close(master)  # unplug: the tty reads as gone
             await _until(lambda: not pipeline.active, "the device to be reported lost")
-            await _until(lambda: pipeline._watched_fd is None, "the loop to give the fd back")
+            await _until(lambda: pipeline.loop_fd is None, "the loop to give the fd back")
             assert server.activations == [True, False]
             assert server.tpvs[-1]["mode"] == 1  # clients are told there is no fix
             assert pipeline.reader_alive  # the thread now waits out the back-off
@@ -149,8 +143,8 @@ def test_a_source_without_a_descriptor_is_read_by_the_thread() -> None:
         pipeline.start()
         try:
             await _until(lambda: len(server.tpvs) >= 4, "TPVs")
-            assert pipeline._watched_fd is None
-            assert pipeline.counters.chunks == 5
+            assert pipeline.loop_fd is None
+            assert pipeline.counters.chunks == 5 == pipeline.counters.thread_items
         finally:
             await pipeline.stop()
 

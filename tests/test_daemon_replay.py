@@ -18,11 +18,12 @@ import pytest
 
 from markovgps.core.frames import LocalFrame
 from markovgps.daemon.commands.cli import main
-from markovgps.daemon.commands.replay.command import _Progress, session_uri
+from markovgps.daemon.commands.replay.command import _Progress
 from markovgps.daemon.commands.replay.session import ReplayRow, SessionReplay
 from markovgps.daemon.commands.replay.smoother import segments, smooth_steps
 from markovgps.daemon.config import DEFAULTS
-from markovgps.daemon.service.service import make_filter
+from markovgps.daemon.tracking.build import filter_from_config
+from markovgps.daemon.tracking.session import session_uri
 from markovgps.drivers.recording import RecordingWriter
 from markovgps.drivers.sources import open_source
 from markovgps.drivers.sources.base import Chunk
@@ -169,7 +170,7 @@ def test_smoothing_a_long_simulated_session_beats_filtering(
 def test_the_smoothers_forward_pass_is_the_online_filter() -> None:
     """The recorded (dt, z, R) are what the daemon's filter used: re-running them through the
     gain schedule gives the filter's own fixes; the smoother's sigma is never larger."""
-    fix_filter = make_filter(DEFAULTS)
+    fix_filter = filter_from_config(DEFAULTS)
     session = SessionReplay(
         open_source(session_uri("sim:?seed=5&motion=static")),
         fix_filter,

@@ -7,15 +7,9 @@ import math
 import random
 import struct
 
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-from markovgps.core.gnss.types import GpsEphemeris, IonUtc
-from markovgps.drivers.dcol import DcolDecoder, split_frames
-from markovgps.drivers.dcol_encode import (
+from dcol_encode import (
     encode_gps_ephemeris,
     encode_ion_utc,
-    encode_packet,
     encode_record11,
     encode_record17,
     genout_frames,
@@ -28,6 +22,11 @@ from markovgps.drivers.dcol_encode import (
     gsof_velocity,
     rawdata_frames,
 )
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from markovgps.core.gnss.types import GpsEphemeris, IonUtc
+from markovgps.drivers.dcol import DcolDecoder, encode_packet, split_frames
 from markovgps.drivers.epoch import Dops, Epoch, FixMode, FixStatus
 from markovgps.drivers.gsof import GsofCurrentTime, GsofPositionTime, GsofSigma, GsofVelocity
 from markovgps.drivers.trimble_records import (

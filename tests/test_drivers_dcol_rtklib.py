@@ -41,11 +41,7 @@ import subprocess
 from pathlib import Path
 
 from conftest import require_program
-from rinex3_reader import ObsFile, read_nav, read_obs
-
-from markovgps.core.gnss.types import GpsEphemeris, IonUtc
-from markovgps.drivers.dcol import DcolDecoder, split_frames
-from markovgps.drivers.dcol_encode import (
+from dcol_encode import (
     encode_gps_ephemeris,
     encode_ion_utc,
     encode_packet,
@@ -54,6 +50,10 @@ from markovgps.drivers.dcol_encode import (
     gsof_current_time,
     rawdata_frames,
 )
+from rinex3_reader import ObsFile, read_nav, read_obs
+
+from markovgps.core.gnss.types import GpsEphemeris, IonUtc
+from markovgps.drivers.dcol import DcolDecoder, split_frames
 from markovgps.drivers.gsof import GsofCurrentTime
 from markovgps.drivers.trimble_records import (
     RawMeasurementEpoch,

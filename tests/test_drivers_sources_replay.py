@@ -50,8 +50,8 @@ def test_gpsd_log_header_is_parsed_and_body_delivered_line_by_line(gpsd_testdata
     clock = StepClock()
     source = ReplaySource(ReplaySettings(str(path), speed=math.inf, chunk_bytes=64), clock)
     chunks = play(source)
-    assert source.kind == "gpsd-log" and source.date_text == "2020-03-18"
-    assert source.header["Chipset"] == "Trimble"
+    assert source.kind == "gpsd-log" and source.date_hint == dt.date(2020, 3, 18)
+    assert source.log_header is not None and source.log_header.fields["Chipset"] == "Trimble"
     assert b"".join(c.data for c in chunks) == body
     assert all(len(c.data) <= 64 for c in chunks)
     assert all(c.data.endswith(b"\n") or len(c.data) == 64 for c in chunks[:-1])
@@ -81,12 +81,13 @@ def test_binary_tsip_log_and_plain_capture(gpsd_testdata: Path, tmp_path: Path) 
     capture.write_bytes(body)
     source = ReplaySource(ReplaySettings(str(capture), speed=math.inf), StepClock())
     assert b"".join(c.data for c in play(source)) == body
-    assert source.kind == "capture" and source.date_text is None
+    assert source.kind == "capture" and source.date_hint is None
     keyless = tmp_path / "keyless.log"
     keyless.write_bytes(b"# recorded on the roof\n#\n" + body)
     source = ReplaySource(ReplaySettings(str(keyless), speed=math.inf), StepClock())
     assert b"".join(c.data for c in play(source)) == body  # comment lines are not data
-    assert source.kind == "gpsd-log" and source.header == {}
+    assert source.kind == "gpsd-log"
+    assert source.log_header is not None and source.log_header.fields == {}
 
 
 def test_delay_cookie_cuts_pieces_like_gpsfake(gpsd_testdata: Path) -> None:

@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
 
 import pytest
 
-from markovgps.core.errors import DeviceError, UriError
-from markovgps.drivers.sources import SIM_FACTORY, ReconnectingSource, open_source, parse
+from markovgps.core.errors import UriError
+from markovgps.drivers.sources import BACKENDS, ReconnectingSource, open_source, parse
 from markovgps.drivers.sources.gpsd_upstream import GpsdSource
 from markovgps.drivers.sources.replay import ReplaySource
 from markovgps.drivers.sources.uri import (
+    SCHEMES,
     GpsdSettings,
     LineSettings,
     ReplaySettings,
@@ -117,9 +117,6 @@ def test_open_source_builds_the_right_source() -> None:
         open_source("nope:")
 
 
-def test_sim_hook_reports_a_missing_simulator() -> None:
-    if importlib.util.find_spec(SIM_FACTORY) is None:
-        with pytest.raises(DeviceError, match="simulator"):
-            open_source("sim:?seed=1")
-    else:  # the simulator exists: it must build a non-live source
-        assert not open_source("sim:?seed=1").live
+def test_every_scheme_has_a_source_and_the_simulator_is_not_live() -> None:
+    assert set(BACKENDS) == set(SCHEMES)
+    assert not open_source("sim:?seed=1").live

@@ -1,10 +1,10 @@
 """``markovgps decode FILE``: a recording's epochs as gpsd TPV JSON, one object per line.
 
-The file goes through the daemon's own framer and decoders
-(:class:`markovgps.drivers.decoder.StreamDecoder`), unfiltered. Accepted inputs: a
-gpsd-style ``.log`` (``#`` header, then raw bytes; ``# Date:`` seeds the date), one of our
-own recordings (:mod:`markovgps.drivers.recording`, replayed with its receive times), or a
-plain capture of receiver bytes.
+The file goes through the tracking layer without a filter
+(:class:`markovgps.daemon.tracking.stream.FixStream`: the daemon's own framer and decoders).
+Accepted inputs: a gpsd-style ``.log`` (``#`` header, then raw bytes; ``# Date:`` seeds the
+date), one of our own recordings (:mod:`markovgps.drivers.recording`, replayed with its
+receive times), or a plain capture of receiver bytes.
 
 The TPV reports what the receiver said: time, mode, status, lat, lon, altHAE/altMSL/geoidSep
 as given, speed, track, climb (velocity members when the receiver sent a vector). Members
@@ -21,8 +21,11 @@ from datetime import date
 from pathlib import Path
 from typing import TextIO
 
+from markovgps.core.errors import MarkovGpsError
 from markovgps.daemon.service import gpsd_json
-from markovgps.drivers.decoder import StreamDecoder, read_session_file
+from markovgps.daemon.tracking.fix import SmoothedFix
+from markovgps.daemon.tracking.session import open_session
+from markovgps.daemon.tracking.stream import FixStream
 from markovgps.drivers.epoch import Epoch
 
 # TPV members that gpsd derives with its own models rather than reads from the receiver.
@@ -58,30 +61,30 @@ def tpv_as_received(epoch: Epoch) -> dict[str, object]:
 
 def run(args: argparse.Namespace) -> int:
     path: Path = args.file
-    try:
-        date_hint, chunks = read_session_file(path)
-    except OSError as exc:
-        print(f"markovgps decode: {path}: {exc.strerror or exc}", file=sys.stderr)
+    if not path.is_file():
+        print(f"markovgps decode: {path}: no such file", file=sys.stderr)
         return 2
-    if args.date is not None:
-        date_hint = args.date
-    decoder = StreamDecoder(str(path), date_hint)
+    stream = FixStream(open_session(str(path)))
+    try:
+        stream.open()
+    except MarkovGpsError as exc:
+        print(f"markovgps decode: {exc}", file=sys.stderr)
+        return 2
+    if args.date is not None:  # the command line wins over the log's header
+        stream.decoder.set_date_hint(args.date)
     out = sys.stdout
-    for data, rx_time_s in chunks:
-        _write(decoder.feed(data, rx_time_s), out)
-    _write(decoder.flush(), out)
+    for output in stream.run():
+        if isinstance(output, SmoothedFix):
+            _write(output.raw, out)
     if args.counters:
-        print(decoder.counters, file=sys.stderr)
+        print(stream.decoder_counters, file=sys.stderr)
     return 0
 
 
-def _write(reports: list[object], out: TextIO) -> None:
+def _write(epoch: Epoch, out: TextIO) -> None:
     write = out.write
-    for report in reports:
-        if not isinstance(report, Epoch):
-            continue
-        write(gpsd_json.dumps(tpv_as_received(report)) + "\n")
-        if report.sigmas is not None:
-            gst = gpsd_json.gst_object(report.sigmas, device=report.device, time_s=report.time_s)
-            if gst is not None:
-                write(gpsd_json.dumps(gst) + "\n")
+    write(gpsd_json.dumps(tpv_as_received(epoch)) + "\n")
+    if epoch.sigmas is not None:
+        gst = gpsd_json.gst_object(epoch.sigmas, device=epoch.device, time_s=epoch.time_s)
+        if gst is not None:
+            write(gpsd_json.dumps(gst) + "\n")

@@ -2,7 +2,7 @@
 
 Prints a table like the paper's Table 3 with each filter's exact expected RMS
 beside the achieved one, or (``--json``) one JSON object. See
-:mod:`markovgps.core.comparison` for the scenarios and the filters.
+:mod:`markovgps.core.studies.comparison` for the scenarios and the filters.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import json
 import sys
 from pathlib import Path
 
-from markovgps.core.adaptive_study import ADAPTIVE_SCENARIOS
-from markovgps.core.comparison import AXES, FILTERS, SCENARIOS, Comparison, compare
+from markovgps.core.studies.adaptive_study import ADAPTIVE_SCENARIOS
+from markovgps.core.studies.comparison import AXES, FILTERS, SCENARIOS, Comparison, compare
 from markovgps.daemon.commands.plotting import PlotsUnavailableError, pyplot
 
 # Table 3 of the paper (standard deviations, m; its caption says variance).
@@ -150,8 +150,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_adaptive(args: argparse.Namespace) -> int:
-    """``--scenario adaptive-*``: the self-calibrating filter's study (core/adaptive_study.py)."""
-    from markovgps.core.adaptive_study import run_study, study_json, study_table
+    """``--scenario adaptive-*``: the self-calibrating filter's study (core/studies/adaptive_study.py)."""
+    from markovgps.core.studies.adaptive_study import run_study, study_json, study_table
 
     if args.plot is not None:
         print("markovgps simulate: --plot is not available for adaptive scenarios", file=sys.stderr)

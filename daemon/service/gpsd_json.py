@@ -66,8 +66,9 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from typing import cast
 
-from markovgps.core.confidence import circle_radius_m, principal_variances_en, sphere_radius_m
-from markovgps.drivers.epoch import Dops, Epoch, FixMode, FixStatus, ReceiverSigmas
+from markovgps.core.confidence import circle_radius_m, sphere_radius_m
+from markovgps.daemon.tracking.fix import FilterReport, FixUncertainty
+from markovgps.drivers.epoch import Dops, Epoch, FixMode, FixStatus, ReceiverSigmas, track_deg
 from markovgps.drivers.sky import Satellite, Sky
 
 PROTO_MAJOR = 3
@@ -306,46 +307,12 @@ def _whole_second(seconds: int) -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(seconds))
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
-class FixUncertainty:
-    """The filter's 1-sigma position uncertainty (m) in local east/north/up.
-
-    ``cov_en_m2`` is the east-north covariance (m^2); up is treated as uncorrelated.
-    """
-
-    sigma_e_m: float
-    sigma_n_m: float
-    sigma_u_m: float | None = None
-    cov_en_m2: float = 0.0
-
-    def horizontal_principal_variances_m2(self) -> tuple[float, float]:
-        """(major, minor) eigenvalues of the east/north covariance, m^2."""
-        return principal_variances_en(self.sigma_e_m**2, self.sigma_n_m**2, self.cov_en_m2)
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class FilterReport:
-    """What the filter knows about one epoch beyond the smoothed fix (m, per east/north/up)."""
-
-    error_enu_m: tuple[float, float, float] | None = None  # estimated correlated receiver error
-    sigma_enu_m: tuple[float, float, float] | None = None  # 1-sigma of the filtered position
-    innovation_enu_m: tuple[float, float, float] | None = None
-    nis: float | None = None
-    gated: bool | None = None
-    gated_epochs: int | None = None
-    epochs: int | None = None
-
-
 # ---------------------------------------------------------------------------------------------
 # builders
 
 
 def _time_member(time_s: float | None) -> str | None:
     return iso8601_ms(time_s) if time_s is not None and time_s > 0 else None
-
-
-def _track_from_velocity(vel_e_mps: float, vel_n_mps: float) -> float:
-    return math.degrees(math.atan2(vel_e_mps, vel_n_mps)) % 360.0
 
 
 def tpv_object(
@@ -393,20 +360,14 @@ def tpv_object(
     if mode < FixMode.FIX_2D:
         return tpv
 
-    alt_hae, alt_msl, geoid = epoch.alt_hae_m, epoch.alt_msl_m, epoch.geoid_sep_m
-    if alt_msl is None and alt_hae is not None and geoid is not None:
-        alt_msl = alt_hae - geoid
-    if alt_hae is None and alt_msl is not None and geoid is not None:
-        alt_hae = alt_msl + geoid
-    if geoid is None and alt_hae is not None and alt_msl is not None:
-        geoid = alt_hae - alt_msl
+    alt_hae, alt_msl, geoid = epoch.heights_m()
     vel = epoch.vel_enu_mps
     speed, track, climb = epoch.speed_mps, epoch.track_deg, epoch.climb_mps
     if vel is not None:
         if speed is None:
             speed = math.hypot(vel[0], vel[1])
         if track is None:
-            track = _track_from_velocity(vel[0], vel[1])
+            track = track_deg(vel[0], vel[1])
         if climb is None:
             climb = vel[2]
     is_3d = mode >= FixMode.FIX_3D

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from markovgps.daemon.service.gpsd_json import FixUncertainty
+from markovgps.daemon.tracking.fix import FixUncertainty
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
 from markovgps.drivers.nmea_out import gga_sentence, gst_sentence, rmc_sentence
 
@@ -38,9 +38,7 @@ def fix_sentences(epoch: Epoch, uncertainty: FixUncertainty | None = None) -> by
         return b""
     has_fix = epoch.has_position
     quality = _GGA_QUALITY.get(epoch.status, 1) if has_fix else 0
-    alt_msl = epoch.alt_msl_m
-    if alt_msl is None and epoch.alt_hae_m is not None and epoch.geoid_sep_m is not None:
-        alt_msl = epoch.alt_hae_m - epoch.geoid_sep_m
+    _, alt_msl, _ = epoch.heights_m()
     lat = epoch.lat_deg if has_fix else None
     lon = epoch.lon_deg if has_fix else None
     out = gga_sentence(

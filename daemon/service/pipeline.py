@@ -44,16 +44,18 @@ from markovgps.core.errors import DeviceError, EndOfSourceError, MarkovGpsError
 from markovgps.daemon.service import gpsd_json
 from markovgps.daemon.service.nmea_fix import fix_sentences
 from markovgps.daemon.service.server import GpsdServer
-from markovgps.daemon.tracking.fix_filter import FixFilter, SmoothedFix
-from markovgps.drivers.decoder import StreamDecoder
+from markovgps.daemon.tracking.fix import SmoothedFix
+from markovgps.daemon.tracking.fix_filter import FixFilter
+from markovgps.daemon.tracking.stream import FixStream, StreamOutput
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
-from markovgps.drivers.framing import Frame
+from markovgps.drivers.framing import Frame, Protocol
 from markovgps.drivers.sky import Sky
 from markovgps.drivers.sources.base import ByteSource, Chunk, EpochSource
 
 log = logging.getLogger(__name__)
 
 READ_TIMEOUT_S = 0.25
+_BINARY = frozenset((Protocol.TSIP, Protocol.TSIP1, Protocol.DCOL))
 #: Items handed from the reader thread to the event loop and not yet processed, at most.
 MAX_IN_FLIGHT = 64
 
@@ -63,6 +65,8 @@ class PipelineCounters:
     """What went through the pipeline (cumulative)."""
 
     chunks: int = 0
+    thread_items: int = 0  # items the reader thread handed to the event loop
+    loop_items: int = 0  # items the event loop read itself from the descriptor
     epochs: int = 0
     skies: int = 0
     records: int = 0
@@ -97,8 +101,8 @@ def learned_object(learned: LearnedModel) -> dict[str, object]:
 class Pipeline:
     """Runs one source through the decoder and the filter into ``server``.
 
-    ``truth`` (optional) maps an epoch time to the true (lat, lon, height) for
-    simulated sources; it goes into the extension object.
+    For a simulated source the true position (``source.truth``) goes into the extension
+    object.
     """
 
     def __init__(
@@ -108,18 +112,14 @@ class Pipeline:
         fix_filter: FixFilter,
         *,
         silence_timeout_s: float = 5.0,
-        truth: Callable[[float], tuple[float, float, float] | None] | None = None,
         on_epoch: Callable[[SmoothedFix], None] | None = None,
     ) -> None:
         self.source = source
         self.server = server
-        self.fix_filter = fix_filter
+        self.stream = FixStream(source, fix_filter, on_frame=self._on_frame)
         self.silence_timeout_s = silence_timeout_s
-        self.truth = truth
         self.on_epoch = on_epoch
         self.path = source.path
-        self.decoder = StreamDecoder(self.path)
-        self.decoder.on_frame = self._on_frame
         self.counters = PipelineCounters()
         self.finished = asyncio.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -131,6 +131,16 @@ class Pipeline:
         self._loop_error: MarkovGpsError | None = None  # what ended the loop's reading
         self._silent = False
         self._active = False
+
+    @property
+    def fix_filter(self) -> FixFilter:
+        """The filter the epochs go through (a reload may put in a new one)."""
+        assert self.stream.fix_filter is not None
+        return self.stream.fix_filter
+
+    @fix_filter.setter
+    def fix_filter(self, fix_filter: FixFilter) -> None:
+        self.stream.fix_filter = fix_filter
 
     # -- lifecycle ---------------------------------------------------------
     def start(self) -> None:
@@ -148,12 +158,17 @@ class Pipeline:
             self.source.close()
         if self._thread is not None:
             await asyncio.to_thread(self._thread.join, 2.0)
-        self._deliver(self.decoder.flush())
+        self._deliver(self.stream.flush())
 
     @property
     def active(self) -> bool:
         """True while the device is open and delivering."""
         return self._active
+
+    @property
+    def loop_fd(self) -> int | None:
+        """The descriptor the event loop is reading (None while the reader thread reads)."""
+        return self._watched_fd
 
     @property
     def reader_alive(self) -> bool:
@@ -176,9 +191,7 @@ class Pipeline:
             log.error("%s: cannot open: %s", self.path, exc)
             loop.call_soon_threadsafe(self.finished.set)
             return
-        hint = getattr(self.source, "date_hint", None)  # a replayed gpsd log's "# Date:"
-        if hint is not None:
-            loop.call_soon_threadsafe(self.decoder.set_date_hint, hint)
+        loop.call_soon_threadsafe(self.stream.apply_date_hint)
         loop.call_soon_threadsafe(self._device_changed, True)
         while not self._stop.is_set():
             try:
@@ -218,7 +231,7 @@ class Pipeline:
         return True
 
     def _finish(self) -> None:
-        self._deliver(self.decoder.flush())
+        self._deliver(self.stream.flush())
         if not self._stop.is_set():
             self._device_changed(False)
         self.finished.set()
@@ -246,6 +259,7 @@ class Pipeline:
             self._loop_error = exc
             item = None
         if item is not None:
+            self.counters.loop_items += 1
             self._process(item)
         elif self._loop_error is not None or self.source.fileno() != fd:
             # the source was lost (a reconnecting source closed it) or has ended
@@ -254,29 +268,28 @@ class Pipeline:
 
     def _on_item(self, item: Chunk | Epoch) -> None:
         self._in_flight.release()
+        self.counters.thread_items += 1
         self._process(item)
 
     def _process(self, item: Chunk | Epoch) -> None:
         try:
             if isinstance(item, Chunk):
                 self.counters.chunks += 1
-                self._deliver(self.decoder.feed(item.data, item.rx_time_s))
-            else:
-                self._deliver([item])
+            self._deliver(self.stream.process(item))
         except MarkovGpsError as exc:  # never let one bad item stop the daemon
             self.counters.errors += 1
             log.warning("%s: item skipped: %s", self.path, exc)
 
     def _on_frame(self, frame: Frame) -> None:
-        if frame.protocol == "nmea":
+        if frame.protocol is Protocol.NMEA:
             self.server.publish_nmea(frame.raw, device=self.path)
-        elif frame.protocol in {"tsip", "tsip1", "dcol"}:
+        elif frame.protocol in _BINARY:
             self.server.publish_raw(frame.raw, device=self.path)
 
-    def _deliver(self, reports: list[object]) -> None:
-        for report in reports:
-            if isinstance(report, Epoch):
-                self._publish_epoch(report)
+    def _deliver(self, outputs: list[StreamOutput]) -> None:
+        for report in outputs:
+            if isinstance(report, SmoothedFix):
+                self._publish_fix(report)
             elif isinstance(report, Sky):
                 self.counters.skies += 1
                 sky = gpsd_json.sky_object(report)
@@ -285,11 +298,11 @@ class Pipeline:
             else:
                 self.counters.records += 1
 
-    def _publish_epoch(self, epoch: Epoch) -> None:
+    def _publish_fix(self, smoothed: SmoothedFix) -> None:
         self.counters.epochs += 1
         self.counters.last_epoch_mono_s = time.monotonic()
         self._silent = False
-        smoothed = self.fix_filter.process(epoch)
+        epoch = smoothed.raw
         status = None if self.source.live else FixStatus.SIMULATED
         fix = smoothed.epoch
         server = self.server
@@ -316,8 +329,8 @@ class Pipeline:
             learned = self.fix_filter.learned
             if learned is not None:
                 ext["model"] = learned_object(learned)
-            if self.truth is not None and epoch.time_s is not None:
-                true = self.truth(epoch.time_s)
+            if epoch.time_s is not None:
+                true = self.source.truth(epoch.time_s)
                 if true is not None:
                     ext.update(trueLat=true[0], trueLon=true[1], trueAlt=true[2])
             server.publish_extension(ext)
@@ -342,7 +355,7 @@ class Pipeline:
         self.server.device_changed(dev, activated=active)
 
     def _driver_name(self) -> str:
-        frames = self.decoder.counters.frames
+        frames = self.stream.decoder_counters.frames
         if not frames:
             return "NMEA0183" if isinstance(self.source, ByteSource) else "gpsd"
         top = max(frames, key=lambda k: frames[k])

@@ -34,20 +34,16 @@ import time
 from pathlib import Path
 
 from markovgps.core import confidence
-from markovgps.core.adaptive import AdaptiveConfig
 from markovgps.core.errors import ConfigError
 from markovgps.daemon.config import (
     Config,
     Overrides,
-    bank_design,
-    gst_scaler,
     load_daemon_config,
-    parse_host_port,
 )
 from markovgps.daemon.service import sdnotify
 from markovgps.daemon.service.pipeline import Pipeline
 from markovgps.daemon.service.server import GpsdServer
-from markovgps.daemon.tracking.fix_filter import FilterSettings, FixFilter
+from markovgps.daemon.tracking.build import filter_from_config
 from markovgps.drivers.recording import Recorder, RecordingTee
 from markovgps.drivers.sources import open_source
 from markovgps.drivers.sources.base import ByteSource, EpochSource
@@ -56,40 +52,6 @@ log = logging.getLogger(__name__)
 
 STATE_FILE = "filter-state.json"
 TICK_S = 0.25
-
-
-def filter_settings(cfg: Config) -> FilterSettings:
-    """The :class:`FilterSettings` of a configuration."""
-    f, fr = cfg.filter, cfg.frame
-    reference = None
-    if fr.reference.value == "fixed":
-        assert fr.lat_deg is not None and fr.lon_deg is not None
-        reference = (fr.lat_deg, fr.lon_deg, fr.alt_m or 0.0)
-    return FilterSettings(
-        gate_probability=f.gate_probability if f.gate else None,
-        outage_limit_s=f.outage_limit_s,
-        reject_streak_reset=f.reject_streak_reset,
-        rtk_passthrough=f.rtk_passthrough,
-        reset_on_quality_change=f.reset_on_quality_change,
-        reanchor_distance_m=fr.reanchor_distance_m,
-        reference=reference,
-    )
-
-
-def make_filter(cfg: Config) -> FixFilter:
-    """A fresh :class:`FixFilter` for ``cfg`` (self-calibrating when
-    ``filter.error.source = "adaptive"``, seeded with the configured error models)."""
-    scaler = gst_scaler(cfg)
-    if not cfg.measurement.use_gst:
-        scaler.lo = scaler.hi = 1.0
-    err = cfg.filter.error
-    adaptive = None
-    if err.source.value == "adaptive":
-        adaptive = AdaptiveConfig(
-            beta_range_per_s=err.adaptive_beta_range_per_s,
-            sigma_u_range_m=err.adaptive_sigma_u_range_m,
-        )
-    return FixFilter(bank_design(cfg), scaler, filter_settings(cfg), adaptive)
 
 
 def state_directory(cfg: Config) -> Path:
@@ -139,7 +101,7 @@ class Service:
         self.server = GpsdServer(
             max_clients=cfg.listen.max_clients, client_buffer_bytes=cfg.listen.client_queue_bytes
         )
-        self.fix_filter = make_filter(cfg)
+        self.fix_filter = filter_from_config(cfg)
         self.pipeline: Pipeline | None = None
         self._stop = asyncio.Event()
         self._last_save_mono_s = time.monotonic()
@@ -147,8 +109,9 @@ class Service:
     # -- building blocks -----------------------------------------------------
     def _open_source(self) -> ByteSource | EpochSource:
         cfg = self.cfg
-        setup = [bytes.fromhex(h) for h in cfg.device.setup]
-        source = open_source(cfg.device.uri, setup=setup, on_state=self._on_source_state)
+        source = open_source(
+            cfg.device.parsed_uri, setup=cfg.device.setup_bytes, on_state=self._on_source_state
+        )
         if cfg.recording.enabled and isinstance(source, ByteSource):
             out = Path(cfg.recording.directory) / time.strftime(
                 "markovgps-%Y%m%dT%H%M%SZ.rec", time.gmtime()
@@ -170,22 +133,20 @@ class Service:
 
     def _start_pipeline(self) -> None:
         source = self._open_source()
-        truth = getattr(source, "truth", None)
         self.pipeline = Pipeline(
             source,
             self.server,
             self.fix_filter,
             silence_timeout_s=self.cfg.device.silence_timeout_s,
-            truth=truth if callable(truth) else None,
         )
         self.pipeline.start()
 
     async def _start_listeners(self) -> list[str]:
         listen = self.cfg.listen
         return await self.server.start_listeners(
-            tcp=[parse_host_port(t) for t in listen.tcp],
+            tcp=list(listen.tcp_endpoints),
             unix=list(listen.unix),
-            nmea_tcp=[parse_host_port(t) for t in listen.nmea_tcp],
+            nmea_tcp=list(listen.nmea_tcp_endpoints),
         )
 
     # -- state -------------------------------------------------------------
@@ -231,7 +192,7 @@ class Service:
         old, self.cfg = self.cfg, new
         logging.getLogger().setLevel(new.log.level.value.upper())
         snap = self.fix_filter.snapshot()
-        self.fix_filter = make_filter(new)
+        self.fix_filter = filter_from_config(new)
         if snap is not None:
             self.fix_filter.restore(
                 snap, max_age_s=new.state.max_age_s, max_distance_m=new.state.max_distance_m

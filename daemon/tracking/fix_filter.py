@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,8 +58,8 @@ from markovgps.core.errors import ModelError
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import KalmanBank, StepReport
 from markovgps.core.measurement import GstScaler
-from markovgps.daemon.service.gpsd_json import FilterReport, FixUncertainty
-from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
+from markovgps.daemon.tracking.fix import FilterReport, FilterStep, FixUncertainty, SmoothedFix
+from markovgps.drivers.epoch import Epoch, FixMode, FixStatus, track_deg
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -105,45 +106,6 @@ class FilterCounters:
     restored: bool = False
 
 
-@dataclass(frozen=True, slots=True)
-class SmoothedFix:
-    """One epoch after the filter.
-
-    ``epoch`` is the fix to publish (filtered position/velocity, or the raw one
-    when ``filtered`` is False); ``raw`` the receiver's; ``uncertainty`` the
-    filter's 1-sigma covariance (None when not filtered); ``report`` the
-    extension members.
-    """
-
-    epoch: Epoch
-    raw: Epoch
-    filtered: bool
-    uncertainty: FixUncertainty | None
-    report: FilterReport | None
-
-
-def _height_m(epoch: Epoch) -> float | None:
-    """Ellipsoidal height where known, else MSL (+ geoid separation when given)."""
-    if epoch.alt_hae_m is not None:
-        return epoch.alt_hae_m
-    if epoch.alt_msl_m is not None:
-        return epoch.alt_msl_m + (epoch.geoid_sep_m or 0.0)
-    return None
-
-
-def _velocity_enu(epoch: Epoch) -> tuple[float, float, float]:
-    """(east, north, up) m/s, NaN where the receiver gave nothing."""
-    if epoch.vel_enu_mps is not None:
-        return epoch.vel_enu_mps
-    e = n = u = math.nan
-    if epoch.speed_mps is not None and epoch.track_deg is not None:
-        t = math.radians(epoch.track_deg)
-        e, n = epoch.speed_mps * math.sin(t), epoch.speed_mps * math.cos(t)
-    if epoch.climb_mps is not None:
-        u = epoch.climb_mps
-    return e, n, u
-
-
 class FixFilter:
     """Epoch-by-epoch smoothing; see the module docstring for the policies."""
 
@@ -178,6 +140,9 @@ class FixFilter:
         self._quality: str | None = None
         self._streak = 0
         self._restore: tuple[dict[str, object], float, float] | None = None
+        #: Called with every Kalman step as it was fed to the engine (``replay --smooth``).
+        self.on_step: Callable[[FilterStep], None] | None = None
+        self._resets_at_step = 0
 
     @property
     def bank(self) -> KalmanBank:
@@ -246,9 +211,7 @@ class FixFilter:
             return
         phi, q = self.bank.design.transition(age)
         self.frame = frame
-        self.bank.x = phi @ x
-        self.bank.P = phi @ P @ phi.T + q
-        self.bank.started = False  # the next step only updates: the gap is predicted above
+        self.bank.start_from(phi @ x, phi @ P @ phi.T + q)  # the gap is predicted here
         self.last_time_s = None
         self.counters.restored = True
 
@@ -266,7 +229,7 @@ class FixFilter:
             c.clock_resets += 1
             self._restart(epoch)
             self.last_time_s = None
-        height = _height_m(epoch)
+        height = epoch.height_m
         if not epoch.has_position:
             if self.last_time_s is not None and self.bank.started:
                 self._step(epoch.time_s, np.full(6, math.nan), None)
@@ -289,7 +252,7 @@ class FixFilter:
         if self.frame is None:
             self.frame = LocalFrame(epoch.lat_deg, epoch.lon_deg, height or 0.0)
         e, n, u = self.frame.enu_of(epoch.lat_deg, epoch.lon_deg, height or 0.0)
-        ve, vn, vu = _velocity_enu(epoch)
+        ve, vn, vu = epoch.velocity_enu_mps()
         vertical = epoch.mode >= FixMode.FIX_3D and height is not None
         z = np.array(
             [
@@ -333,7 +296,14 @@ class FixFilter:
         dt = 0.0 if self.last_time_s is None else time_s - self.last_time_s
         self.last_time_s = time_s
         r = self.scaler.variances(gst, dt)
+        fresh = not self.bank.started
         report = self.engine.step(dt, z, r)
+        if self.on_step is not None:
+            c = self.counters
+            resets = c.quality_resets + c.streak_resets
+            restart = fresh or report.reinitialised or resets != self._resets_at_step
+            self._resets_at_step = resets
+            self.on_step(FilterStep(dt, z.copy(), r.copy(), report.accepted, restart, self.frame))
         learned = self.learned
         if learned is not None and learned.swaps != self._swaps_logged:
             self._swaps_logged = learned.swaps
@@ -366,7 +336,7 @@ class FixFilter:
 
     # -- outputs ---------------------------------------------------------------
     def _raw(self, epoch: Epoch) -> SmoothedFix:
-        return SmoothedFix(epoch, epoch, False, None, None)
+        return SmoothedFix.unfiltered(epoch)
 
     def _smoothed(self, epoch: Epoch, step: StepReport, x: list[float]) -> SmoothedFix:
         """The published fix from the state ``x`` (plain floats) and the bank's covariance."""
@@ -397,9 +367,9 @@ class FixFilter:
             alt_hae_m,
             alt_msl_m,
             geoid,
-            None,  # speed, track and climb: from vel_enu_mps
-            None,
-            None,
+            math.hypot(vel[0], vel[1]),
+            track_deg(vel[0], vel[1]),
+            vel[2] if vertical else None,
             vel if vertical else (vel[0], vel[1], 0.0),
             epoch.satellites_used,
             epoch.dops,

@@ -5,14 +5,13 @@ and option) without opening it; the interface is in :mod:`.base`. Live byte sour
 wrapped in :class:`ReconnectingSource` (pass ``setup`` bytes to re-send after each open and
 ``on_state`` to hear about (de)activation); replays are not wrapped.
 
-The ``sim:`` scheme is built by :data:`SIM_FACTORY`, a module path whose ``open_sim_source(
-uri: DeviceUri) -> ByteSource | EpochSource`` the simulation module provides.
+Schemes map to their sources in one table, :data:`BACKENDS`.
 """
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any, cast
 
 from markovgps.core.errors import DeviceError
@@ -24,12 +23,14 @@ from .uri import (
     GpsdSettings,
     ReplaySettings,
     SerialSettings,
+    SimSettings,
     TcpSettings,
     UsbSettings,
     parse,
 )
 
 __all__ = [
+    "BACKENDS",
     "Backoff",
     "ByteSource",
     "Chunk",
@@ -37,6 +38,7 @@ __all__ = [
     "DeviceUri",
     "EpochSource",
     "MonotonicClock",
+    "OpenOptions",
     "ReconnectingSource",
     "SourceBase",
     "StateCallback",
@@ -44,8 +46,66 @@ __all__ = [
     "parse",
 ]
 
-# The hook for the lead's simulator: module providing open_sim_source(uri) -> source.
-SIM_FACTORY = "markovgps.drivers.sources.sim"
+
+@dataclass(frozen=True, slots=True)
+class OpenOptions:
+    """What :func:`open_source` passes every backend besides the URI's settings."""
+
+    setup: Sequence[bytes] = ()
+    on_state: StateCallback | None = None
+    backoff: Backoff = DEFAULT_BACKOFF
+    usb_backend: Any = None
+
+
+# One factory per scheme. Each imports its module when called: the package must not pull
+# in pyusb/pyserial (nor recording.py, a cycle) for sources that are not used.
+def _serial(device: DeviceUri, options: OpenOptions) -> ByteSource:
+    from .serialport import SerialSource
+
+    return SerialSource(cast(SerialSettings, device.settings))
+
+
+def _usb(device: DeviceUri, options: OpenOptions) -> ByteSource:
+    from .usbftdi import UsbFtdiSource
+
+    return UsbFtdiSource(cast(UsbSettings, device.settings), backend=options.usb_backend)
+
+
+def _tcp(device: DeviceUri, options: OpenOptions) -> ByteSource:
+    from .tcp import TcpSource
+
+    return TcpSource(cast(TcpSettings, device.settings))
+
+
+def _gpsd(device: DeviceUri, options: OpenOptions) -> EpochSource:
+    from .gpsd_upstream import GpsdSource  # reconnects by itself (it re-sends its ?WATCH)
+
+    settings = cast(GpsdSettings, device.settings)
+    return GpsdSource(settings, backoff=options.backoff, on_state=options.on_state)
+
+
+def _replay(device: DeviceUri, options: OpenOptions) -> ByteSource:
+    from .replay import ReplaySource
+
+    return ReplaySource(cast(ReplaySettings, device.settings))
+
+
+def _sim(device: DeviceUri, options: OpenOptions) -> ByteSource:
+    from .sim import SimSource
+
+    return SimSource(cast(SimSettings, device.settings))
+
+
+#: scheme -> the factory of its source (python-can's BACKENDS table is the model). A new
+#: source is a module in this package, its settings in :mod:`.uri`, and one entry here.
+BACKENDS: dict[str, Callable[[DeviceUri, OpenOptions], ByteSource | EpochSource]] = {
+    "serial": _serial,
+    "usb": _usb,
+    "tcp": _tcp,
+    "gpsd": _gpsd,
+    "replay": _replay,
+    "sim": _sim,
+}
 
 
 def open_source(
@@ -58,43 +118,15 @@ def open_source(
     """The (unopened) source for ``uri``; raises UriError for a bad URI.
 
     ``setup`` is written after every open of a live byte source (receiver configuration);
-    the gpsd source sends its own ?WATCH. ``usb_backend`` is a pyusb backend (tests).
+    the gpsd source sends its own ?WATCH. ``usb_backend`` is a pyusb backend (tests). Live
+    byte sources come wrapped in :class:`ReconnectingSource`.
     """
     device = parse(uri) if isinstance(uri, str) else uri
-    s = device.settings
-    inner: ByteSource
-    # Imported here: the package must not pull in pyusb/pyserial, nor recording.py (a cycle).
-    if isinstance(s, ReplaySettings):
-        from .replay import ReplaySource
-
-        return ReplaySource(s)
-    if isinstance(s, GpsdSettings):
-        from .gpsd_upstream import GpsdSource
-
-        return GpsdSource(s, backoff=backoff, on_state=on_state)
-    if isinstance(s, SerialSettings):
-        from .serialport import SerialSource
-
-        inner = SerialSource(s)
-    elif isinstance(s, UsbSettings):
-        from .usbftdi import UsbFtdiSource
-
-        inner = UsbFtdiSource(s, backend=usb_backend)
-    elif isinstance(s, TcpSettings):
-        from .tcp import TcpSource
-
-        inner = TcpSource(s)
-    else:
-        return _open_sim(device)
-    return ReconnectingSource(inner, setup, backoff, on_state)
-
-
-def _open_sim(device: DeviceUri) -> ByteSource | EpochSource:
-    try:
-        module = importlib.import_module(SIM_FACTORY)
-    except ModuleNotFoundError as err:
-        if err.name != SIM_FACTORY:
-            raise
-        raise DeviceError(f"{device.text}: the simulator ({SIM_FACTORY}) is not built") from err
-    factory = cast(Callable[[DeviceUri], ByteSource | EpochSource], module.open_sim_source)
-    return factory(device)
+    factory = BACKENDS.get(device.scheme)
+    if factory is None:
+        raise DeviceError(f"{device.text}: no source for the scheme {device.scheme!r}")
+    options = OpenOptions(setup, on_state, backoff, usb_backend)
+    source = factory(device, options)
+    if isinstance(source, ByteSource) and source.live:
+        return ReconnectingSource(source, setup, backoff, on_state)
+    return source

@@ -17,7 +17,10 @@ while ``fileno()`` has a descriptor):
   ``loop.add_reader``; ``None`` when the OS gives none (USB, replay) or the source is closed.
   It can change after a reopen, so query it again after a state change;
 * ``live`` is False for replays and simulations (the daemon then reports TPV status 8);
-* ``path`` is the string shown as gpsd's DEVICE ``path``.
+* ``path`` is the string shown as gpsd's DEVICE ``path``;
+* optional capabilities, with defaults here: ``date_hint`` (the day a replayed session was
+  recorded, for two-digit years and GPS week rollovers) and ``has_truth`` / ``truth(time_s)``
+  (where a simulated antenna really was).
 
 A :class:`ByteSource` yields :class:`Chunk` values (raw receiver bytes, never parsed here); an
 :class:`EpochSource` yields :class:`~markovgps.drivers.epoch.Epoch` values directly (an
@@ -30,6 +33,7 @@ import abc
 import threading
 import time
 from dataclasses import dataclass
+from datetime import date
 from types import TracebackType
 from typing import Protocol, Self
 
@@ -98,6 +102,23 @@ class SourceBase(abc.ABC):
     def live(self) -> bool:
         """False for replays and simulations."""
         return True
+
+    @property
+    def date_hint(self) -> date | None:
+        """The day the session was recorded, when the source knows it (a replayed gpsd log's
+        ``# Date:``); None for live receivers, which say the date themselves."""
+        return None
+
+    @property
+    def has_truth(self) -> bool:
+        """True when :meth:`truth` knows where the antenna was (a simulated source)."""
+        return False
+
+    def truth(self, time_s: float) -> tuple[float, float, float] | None:
+        """Where the antenna really was at epoch time ``time_s`` (POSIX s), as (lat_deg,
+        lon_deg, height above the ellipsoid m): known only to a simulated source."""
+        del time_s
+        return None
 
     @abc.abstractmethod
     def open(self) -> None:

@@ -21,6 +21,7 @@ import logging
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from datetime import date
 
 from markovgps.core.errors import DeviceLostError, EndOfSourceError
 
@@ -78,6 +79,17 @@ class ReconnectingSource(ByteSource):
     @property
     def live(self) -> bool:
         return self._inner.live
+
+    @property
+    def date_hint(self) -> date | None:
+        return self._inner.date_hint
+
+    @property
+    def has_truth(self) -> bool:
+        return self._inner.has_truth
+
+    def truth(self, time_s: float) -> tuple[float, float, float] | None:
+        return self._inner.truth(time_s)
 
     @property
     def connected(self) -> bool:

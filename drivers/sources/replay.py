@@ -5,13 +5,14 @@ Three kinds of file, told apart by their first bytes:
 * **our recordings** (:mod:`markovgps.drivers.recording`): chunks are delivered exactly as
   they were recorded, with their recorded receive times, paced by the gaps between those times
   divided by ``speed``;
-* **gpsd logs** (leading ``#`` header lines, then raw bytes): the header is parsed (``header``,
-  ``date_text`` = the ``# Date:`` value, which gpsd uses to seed the century and GPS week
-  rollovers) and not delivered; the body is cut after each line end (LF) or every
-  ``chunk_bytes`` bytes, so NMEA arrives one sentence per chunk as gpsfake feeds it, and
-  paced at ``rate_bytes_per_s * speed`` since the file has no receive times. A
-  ``# Delay-Cookie: C SECONDS`` header cuts the body on the character C instead (C is
-  dropped) and paces one piece per SECONDS, as gpsfake does;
+* **gpsd logs** (leading ``#`` header lines, then raw bytes): the header is parsed
+  (``log_header``, by :func:`~markovgps.drivers.gpsd_log.parse_log_header`; ``date_hint``,
+  the ``# Date:`` value, which gpsd uses to seed the century and GPS week rollovers) and not
+  delivered; the body is cut after each line end (LF) or every ``chunk_bytes`` bytes, so NMEA
+  arrives one sentence per chunk as gpsfake feeds it, and paced at ``rate_bytes_per_s *
+  speed`` since the file has no receive times. A ``# Delay-Cookie: C SECONDS`` header cuts the
+  body on the character C instead (C is dropped) and paces one piece per SECONDS, as gpsfake
+  does;
 * **plain captures** (anything else): like a gpsd log without a header.
 
 Receive times of files without them are synthetic: the ``# Date:`` day at 00:00 UTC (or 0.0)
@@ -26,13 +27,13 @@ from __future__ import annotations
 import datetime as dt
 import logging
 import math
-import re
 from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
 from markovgps.core.errors import DeviceError, EndOfSourceError, ProtocolError
 
+from ..gpsd_log import LogHeader, parse_log_header
 from ..recording import RecordingHeader, RecordingReader, looks_like_recording
 from .base import ByteSource, Chunk, Clock, MonotonicClock
 from .uri import ReplaySettings
@@ -42,7 +43,6 @@ log = logging.getLogger(__name__)
 LOOP_GAP_S = 1.0  # receive-time gap inserted between passes of a recording
 _HEADER_SCAN_BYTES = 1 << 16
 _BLOCK_BYTES = 1 << 16
-_HEADER_KEY = re.compile(rb"^#\s*([A-Za-z][A-Za-z0-9_-]*):\s?(.*?)\s*$")
 
 
 class ReplaySource(ByteSource):
@@ -59,10 +59,9 @@ class ReplaySource(ByteSource):
         self._pending: tuple[Chunk, float] | None = None
         self._due_s = 0.0
         self.kind = ""  # "recording", "gpsd-log" or "capture", known after open()
-        self.header: dict[str, str] = {}
+        self.log_header: LogHeader | None = None  # a gpsd log's, known after open()
         self.recording_header: RecordingHeader | None = None
         self.passes = 0
-        self._body_offset = 0  # bytes of gpsd-log header before the body
         self.torn_bytes = 0
         self.skipped_bytes = 0
 
@@ -75,20 +74,9 @@ class ReplaySource(ByteSource):
         return False
 
     @property
-    def date_text(self) -> str | None:
-        """The gpsd log's ``# Date:`` value (``yyyy-mm-dd``), or None."""
-        return self.header.get("Date")
-
-    @property
     def date_hint(self) -> dt.date | None:
-        """The ``# Date:`` header as a date (known after :meth:`open`), for the decoder."""
-        text = self.date_text
-        if text is None:
-            return None
-        try:
-            return dt.date.fromisoformat(text.strip()[:10])
-        except ValueError:
-            return None
+        """A gpsd log's ``# Date:`` header as a date (known after :meth:`open`)."""
+        return None if self.log_header is None else self.log_header.date_hint
 
     def open(self) -> None:
         path = Path(self._settings.path)
@@ -101,7 +89,7 @@ class ReplaySource(ByteSource):
             self.kind = "recording"
         elif head.startswith(b"#"):
             self.kind = "gpsd-log"
-            self.header, self._body_offset = _parse_log_header(head)
+            self.log_header = parse_log_header(head)
         else:
             self.kind = "capture"
         self._clock.reset()
@@ -200,9 +188,13 @@ class ReplaySource(ByteSource):
         del first_delay_s  # byte-paced passes follow on without a gap
         f = self._open_file()
         rate = self._settings.rate_bytes_per_s
-        start_s = _day_start_s(self.date_text)
-        f.seek(self._body_offset)
-        cookie = _delay_cookie(self.header.get("Delay-Cookie"))
+        header = self.log_header
+        day = None if header is None else header.date_hint
+        start_s = (
+            0.0 if day is None else dt.datetime(*day.timetuple()[:3], tzinfo=dt.UTC).timestamp()
+        )
+        f.seek(0 if header is None else header.length_bytes)
+        cookie = None if header is None else header.delay_cookie
         if cookie is not None:
             separator, piece_s = cookie
             for k, piece in enumerate(p for p in f.read().split(separator) if p):
@@ -212,45 +204,6 @@ class ReplaySource(ByteSource):
         for piece in _line_pieces(f, self._settings.chunk_bytes):
             sent += len(piece)
             yield Chunk(piece, start_s + sent / rate), len(piece) / rate
-
-
-def _parse_log_header(head: bytes) -> tuple[dict[str, str], int]:
-    """The ``# Key: value`` pairs of a gpsd log's leading comment lines, and their length."""
-    fields: dict[str, str] = {}
-    pos = 0
-    while pos < len(head) and head.startswith(b"#", pos):
-        end = head.find(b"\n", pos)
-        if end < 0:
-            break
-        match = _HEADER_KEY.match(head[pos:end].rstrip(b"\r"))
-        if match:
-            key = match.group(1).decode("ascii")
-            fields.setdefault(key, match.group(2).decode("utf-8", "replace"))
-        pos = end + 1
-    return fields, pos
-
-
-def _delay_cookie(value: str | None) -> tuple[bytes, float] | None:
-    if not value:
-        return None
-    parts = value.split()
-    try:
-        if len(parts) == 2 and len(parts[0]) == 1:
-            return parts[0].encode("latin-1"), float(parts[1])
-    except ValueError:
-        pass
-    log.warning("ignoring malformed Delay-Cookie header %r", value)
-    return None
-
-
-def _day_start_s(date_text: str | None) -> float:
-    if date_text:
-        try:
-            day = dt.date.fromisoformat(date_text.strip()[:10])
-            return dt.datetime(day.year, day.month, day.day, tzinfo=dt.UTC).timestamp()
-        except ValueError:
-            log.warning("ignoring unparsable # Date: %r", date_text)
-    return 0.0
 
 
 def _line_pieces(f: BinaryIO, chunk_bytes: int) -> Iterator[bytes]:

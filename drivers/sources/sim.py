@@ -33,7 +33,7 @@ from markovgps.core.simulation import StreamingSimulator, truth_prior_covariance
 
 from ..nmea_out import gga_sentence, gst_sentence, rmc_sentence
 from .base import ByteSource, Chunk, Clock, MonotonicClock
-from .uri import DeviceUri, SimSettings
+from .uri import SimSettings
 
 #: The simulated site (lat_deg, lon_deg, height above the ellipsoid m) and its geoid separation.
 SIM_SITE = (48.148600, 11.567900, 520.0)
@@ -109,6 +109,10 @@ class SimSource(ByteSource):
         self._sim = None
         self._clock.interrupt()
 
+    @property
+    def has_truth(self) -> bool:
+        return True
+
     def truth(self, time_s: float) -> tuple[float, float, float] | None:
         """True (lat_deg, lon_deg, height above the ellipsoid m) of a recent epoch, or None."""
         return self._truth.get(round(time_s, 3))
@@ -180,9 +184,3 @@ class SimSource(ByteSource):
             )
         )
         return sentences, time_s
-
-
-def open_sim_source(uri: DeviceUri) -> SimSource:
-    """The factory :mod:`markovgps.drivers.sources` calls for ``sim:`` URIs."""
-    assert isinstance(uri.settings, SimSettings)
-    return SimSource(uri.settings)

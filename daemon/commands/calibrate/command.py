@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
 from markovgps.core.errors import MarkovGpsError, ProtocolError
+from markovgps.drivers.epoch import Epoch
 
 if TYPE_CHECKING:  # the computation (scipy) is imported by run(), not by `markovgps --help`
     from markovgps.core.calibration import AxisCalibration, SessionCalibration
@@ -117,90 +118,53 @@ def _read_csv(path: Path) -> list[Fix]:
     return fixes
 
 
-def _fix_of(report: object) -> Fix | None:
+def _fix_of(epoch: Epoch) -> Fix | None:
     """(time_s, lat, lon, height) of an epoch with a position, a time and a height."""
-    if not getattr(report, "has_position", False):
+    height = epoch.height_m
+    if not epoch.has_position or epoch.time_s is None or height is None:
         return None
-    time_s = getattr(report, "time_s", None)
-    alt = getattr(report, "alt_hae_m", None)
-    msl, sep = getattr(report, "alt_msl_m", None), getattr(report, "geoid_sep_m", None)
-    if alt is None and msl is not None:
-        alt = msl + sep if sep is not None else msl
-    if time_s is None or alt is None:
-        return None
-    return (float(time_s), float(report.lat_deg), float(report.lon_deg), float(alt))  # type: ignore[attr-defined]
+    assert epoch.lat_deg is not None and epoch.lon_deg is not None
+    return (epoch.time_s, epoch.lat_deg, epoch.lon_deg, height)
 
 
-def _read_device(uri: str, duration_s: float | None) -> list[Fix]:
-    """Fixes from a live or replayed source, until it ends, ``duration_s`` or Ctrl-C."""
-    import time
+def _read_session(session: str, duration_s: float | None) -> list[Fix]:
+    """Fixes of a recorded file or a device URI through the tracking layer (no filter),
+    until the source ends, ``duration_s`` passes, or Ctrl-C."""
+    from markovgps.daemon.tracking.fix import SmoothedFix
+    from markovgps.daemon.tracking.session import open_session
+    from markovgps.daemon.tracking.stream import FixStream
 
-    from markovgps.core.errors import EndOfSourceError
-    from markovgps.drivers.decoder import StreamDecoder
-    from markovgps.drivers.sources import open_source
-    from markovgps.drivers.sources.base import Chunk
-
-    source = open_source(uri)
-    decoder = StreamDecoder(source.path)
-    reports: list[object] = []
-    deadline = None if duration_s is None else time.monotonic() + duration_s
-    source.open()
-    try:
-        while deadline is None or time.monotonic() < deadline:
-            try:
-                item = source.read(0.5)
-            except EndOfSourceError:
-                break
-            if isinstance(item, Chunk):
-                reports.extend(decoder.feed(item.data, item.rx_time_s))
-            elif item is not None:
-                reports.append(item)
-    except KeyboardInterrupt:
-        log.info("%s: stopped by Ctrl-C; calibrating what was read", uri)
-    finally:
-        source.close()
-    reports.extend(decoder.flush())
-    return [f for f in map(_fix_of, reports) if f is not None]
-
-
-def _decode_file(path: Path) -> list[Fix]:
-    """Fixes of a receiver log or one of our recordings, through the stream decoder."""
-    from markovgps.drivers.decoder import StreamDecoder, read_session_file
-
-    date_hint, chunks = read_session_file(path)
-    decoder = StreamDecoder(str(path), date_hint)
-    reports: list[object] = []
-    for data, rx_time_s in chunks:
-        reports.extend(decoder.feed(data, rx_time_s))
-    reports.extend(decoder.flush())
+    stream = FixStream(open_session(session))
+    stream.open()
     fixes: list[Fix] = []
-    undated = 0
-    for report in reports:
-        fix = _fix_of(report)
-        if fix is None:
-            undated += getattr(report, "has_position", False)
-            continue
-        fixes.append(fix)
-    if undated:
-        log.warning("%s: skipped %d fixes without a date/time or an altitude", path, undated)
+    unusable = 0
+    for output in stream.run(duration_s=duration_s):
+        if isinstance(output, SmoothedFix):
+            fix = _fix_of(output.raw)
+            if fix is not None:
+                fixes.append(fix)
+            else:
+                unusable += output.raw.has_position
+    if stream.interrupted:
+        log.info("%s: stopped by Ctrl-C; calibrating what was read", session)
+    if unusable:
+        log.warning("%s: skipped %d fixes without a date/time or an altitude", session, unusable)
     return fixes
 
 
 def load_fixes(session: str, duration_s: float | None = None) -> Sequence[Fix]:
     """The fixes (time_s, lat_deg, lon_deg, alt_m) of a session file or device URI.
 
-    A ``.csv`` file is read as CSV; other files go through
-    :class:`markovgps.drivers.decoder.StreamDecoder`; a device URI is read through its
-    source until it ends, ``duration_s`` passes, or Ctrl-C.
+    A ``.csv`` file is read as CSV; other files and device URIs go through the tracking
+    layer (:class:`markovgps.daemon.tracking.stream.FixStream`, no filter) until the source
+    ends, ``duration_s`` passes, or Ctrl-C.
     """
     path = Path(session)
-    if not path.is_file():
-        if ":" in session:  # a device URI: serial:, usb:, tcp://, gpsd://, replay:, sim:
-            return _read_device(session, duration_s)
+    if not path.is_file() and ":" not in session:
         raise ProtocolError(f"{session}: not a file (and not a device URI)")
-    if path.suffix.lower() == ".csv":
+    if path.is_file() and path.suffix.lower() == ".csv":
         return _read_csv(path)
-    return _decode_file(path)
+    return _read_session(session, duration_s)
 
 
 def _pair(values: tuple[float, float]) -> list[float]:

@@ -7,9 +7,9 @@ a looping replay) needs ``--max-epochs``; a live one runs until ``--max-epochs``
 
 Every epoch is filtered by the daemon's own FixFilter with the configuration
 (``--config``, as the daemon resolves it), so replay and live cannot differ. ``--smooth``
-adds the fixed-interval (RTS) smoothed fixes (:mod:`.session_smoother`). ``--out FILE``
+adds the fixed-interval (RTS) smoothed fixes (:mod:`.smoother`). ``--out FILE``
 writes every epoch in the format the suffix names (.csv, .gpx, .jsonl; see
-:mod:`.session_export`). The summary (:mod:`.session_summary`) goes to stdout; progress
+:mod:`.export`). The summary (:mod:`.summary`) goes to stdout; progress
 goes to stderr when it is a terminal.
 
 Exit status: 0, 2 when the session cannot be read or the output not written, 78 for an
@@ -19,8 +19,6 @@ invalid configuration.
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import math
 import sys
 import time
 from collections.abc import Iterable, Iterator
@@ -34,7 +32,7 @@ from markovgps.daemon.config import (
     add_config_file_argument,
     load_daemon_config,
 )
-from markovgps.drivers.sources.uri import DeviceUri, ReplaySettings, SimSettings, parse
+from markovgps.daemon.tracking.session import never_ends, session_uri
 
 if TYPE_CHECKING:
     from markovgps.daemon.commands.replay.session import ReplayRow
@@ -65,29 +63,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="stop after N epochs (needed for sources that never end, e.g. sim:)",
     )
-
-
-def session_uri(session: str) -> DeviceUri:
-    """The URI of SESSION: an existing file is replayed; replays and sims run unpaced.
-
-    Raises UriError for a bad URI, MarkovGpsError for a missing file.
-    """
-    path = Path(session)
-    if path.exists():
-        return DeviceUri("replay", f"replay:{path}", ReplaySettings(str(path), speed=math.inf))
-    if ":" not in session:
-        raise MarkovGpsError(f"{session}: no such file (and not a device URI)")
-    uri = parse(session)
-    s = uri.settings
-    if isinstance(s, ReplaySettings | SimSettings):
-        uri = dataclasses.replace(uri, settings=dataclasses.replace(s, speed=math.inf))
-    return uri
-
-
-def never_ends(uri: DeviceUri) -> bool:
-    """True for the simulator and a replay that loops forever."""
-    s = uri.settings
-    return isinstance(s, SimSettings) or (isinstance(s, ReplaySettings) and s.loop is None)
 
 
 class _Progress:
@@ -128,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     from markovgps.daemon.commands.replay.session import SessionReplay
     from markovgps.daemon.commands.replay.smoother import smooth_rows
     from markovgps.daemon.commands.replay.summary import SessionSummary
-    from markovgps.daemon.service.service import make_filter
+    from markovgps.daemon.tracking.build import filter_from_config
     from markovgps.drivers.sources import open_source
 
     try:
@@ -146,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
         if args.max_epochs is not None and args.max_epochs < 1:
             raise MarkovGpsError(f"--max-epochs {args.max_epochs}: need at least 1")
         source = open_source(uri)
-        fix_filter = make_filter(cfg)
+        fix_filter = filter_from_config(cfg)
         replay = SessionReplay(
             source, fix_filter, max_epochs=args.max_epochs, record_steps=args.smooth
         )
@@ -164,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
     rows = summary.observe(rows)
     try:
         if out is not None:
-            write_rows(rows, out, smooth=args.smooth, truth=replay.truth is not None, name=str(uri))
+            write_rows(rows, out, smooth=args.smooth, truth=source.has_truth, name=str(uri))
         else:
             for _ in rows:
                 pass

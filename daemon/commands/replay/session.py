@@ -1,41 +1,31 @@
-"""The daemon's pipeline without sockets: a recorded session through decoder and filter.
+"""``replay``'s rows: a recorded session through the daemon's decoder and filter.
 
-:class:`SessionReplay` reads a source (a replayed file, the simulator, or any device URI)
-as fast as it delivers, decodes it with the daemon's :class:`StreamDecoder` and filters
-every epoch with the daemon's own :class:`~markovgps.daemon.tracking.fix_filter.FixFilter` (built by
-:func:`markovgps.daemon.service.service.make_filter`), so a replay gives exactly the fixes the
-daemon would serve. Each epoch becomes one :class:`ReplayRow`: the receiver's fix, the
-filter's fix and 1-sigma figures, and the true position when the source knows it (sim).
+:class:`SessionReplay` runs a source (a replayed file, the simulator, or any device URI)
+through the tracking layer's :class:`~markovgps.daemon.tracking.stream.FixStream` with the
+daemon's own :class:`~markovgps.daemon.tracking.fix_filter.FixFilter` (built by
+:func:`~markovgps.daemon.tracking.build.filter_from_config`), as fast as the source delivers,
+so a replay gives exactly the fixes the daemon would serve. Each epoch becomes one
+:class:`ReplayRow`: the receiver's fix, the filter's fix and 1-sigma figures, and the true
+position when the source knows it (sim).
 
-With ``record_steps`` every Kalman step is kept as a :class:`FilterStep` (dt, the
-measurement vector z, its variances R, and the frame z is in), as the filter fed them to
-its engine, for the fixed-interval smoother (:mod:`.session_smoother`). The FixFilter has
-no hook for this; :class:`_StepTap` wraps its engine's ``step`` and records each call.
+With ``record_steps`` every Kalman step is kept as a
+:class:`~markovgps.daemon.tracking.fix.FilterStep` (dt, the measurement vector z, its
+variances R, and the frame z is in), as the filter fed them to its engine (the filter's
+``on_step`` hook), for the fixed-interval smoother (:mod:`.smoother`).
 """
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
-import numpy as np
-from numpy.typing import NDArray
+from markovgps.daemon.tracking.fix import FilterStep, SmoothedFix
+from markovgps.daemon.tracking.fix_filter import FixFilter
+from markovgps.daemon.tracking.stream import FixStream
+from markovgps.drivers.decoder import DecoderCounters
+from markovgps.drivers.sources.base import ByteSource, EpochSource
 
-from markovgps.core.errors import EndOfSourceError
-from markovgps.core.frames import LocalFrame
-from markovgps.core.kalman import StepReport
-from markovgps.daemon.tracking.fix_filter import FixFilter, SmoothedFix, _height_m
-from markovgps.drivers.decoder import DecoderCounters, StreamDecoder
-from markovgps.drivers.epoch import Epoch
-from markovgps.drivers.sources.base import ByteSource, Chunk, EpochSource
-
-log = logging.getLogger(__name__)
-
-FloatArray = NDArray[np.float64]
 Truth = Callable[[float], tuple[float, float, float] | None]
-
-READ_TIMEOUT_S = 0.25
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,53 +64,13 @@ class ReplayRow:
     true_alt_m: float | None = None
 
 
-@dataclass(frozen=True, slots=True, eq=False)
-class FilterStep:
-    """One step of the filter's bank: ``dt_s`` (s), ``z`` (6,) and ``r`` (6,) in the bank's
-    row order (east pos, vel, north pos, vel, up pos, vel; NaN = absent; m, m/s, m^2,
-    m^2/s^2), in the local ``frame``. ``accepted`` is False when the gate rejected it;
-    ``restart`` True when the filter started afresh or reset its error state here."""
-
-    dt_s: float
-    z: FloatArray
-    r: FloatArray
-    accepted: bool
-    restart: bool
-    frame: LocalFrame | None
-
-
-class _StepTap:
-    """Takes the place of the filter engine's ``step`` and records each call.
-
-    FixFilter has no hook for its steps; this wraps ``fix_filter.engine.step`` (a plain
-    KalmanBank or a self-calibrating AdaptiveFilter) on the instance, so what is recorded is
-    exactly what the filter fed its engine, whichever engine it is.
-    """
-
-    def __init__(
-        self,
-        fix_filter: FixFilter,
-        on_step: Callable[[float, FloatArray, FloatArray, StepReport, bool], None],
-    ) -> None:
-        self._fix_filter = fix_filter
-        self._engine = fix_filter.engine
-        self._inner = fix_filter.engine.step
-        self._on_step = on_step
-        self._engine.step = self  # type: ignore[method-assign]
-
-    def __call__(self, dt_s: float, z: FloatArray, r: FloatArray) -> StepReport:
-        fresh = not self._fix_filter.bank.started
-        report = self._inner(dt_s, z, r)
-        self._on_step(dt_s, z, r, report, fresh)
-        return report
-
-
 class SessionReplay:
-    """A source through the daemon's decoder and filter; see the module docstring.
+    """A source through the daemon's decoder and filter (a :class:`FixStream`); see the module
+    docstring.
 
     ``max_epochs`` stops after that many epochs (None: at the end of the source, or at
-    Ctrl-C for a live one). Call :meth:`open` (raises DeviceError), then iterate
-    :meth:`rows` once; the source is closed when the rows end.
+    Ctrl-C for a live one); ``keep`` is the stream's time window. Call :meth:`open` (raises
+    DeviceError), then iterate :meth:`rows` once; the source is closed when the rows end.
     """
 
     def __init__(
@@ -130,78 +80,50 @@ class SessionReplay:
         *,
         max_epochs: int | None = None,
         record_steps: bool = False,
+        keep: Callable[[float | None], bool] | None = None,
     ) -> None:
-        self.source = source
         self.fix_filter = fix_filter
         self.max_epochs = max_epochs
-        self.epochs = 0
-        self.interrupted = False
+        self.stream = FixStream(source, fix_filter, keep=keep, on_fix=self._on_fix)
         self.steps: list[FilterStep] = []
         #: With ``record_steps``, per row the index in :attr:`steps` of the step that
         #: produced its fix (None when no step did).
         self.row_steps: list[int | None] = []
         self._record = record_steps
-        self.decoder = StreamDecoder(source.path)
-        truth = getattr(source, "truth", None)
-        self.truth: Truth | None = truth if callable(truth) else None
-        self._resets = 0
+        self._steps_seen = 0
+        self.truth: Truth = source.truth
         if record_steps:
-            _StepTap(fix_filter, self._on_step)
+            fix_filter.on_step = self.steps.append
 
     @property
     def decoder_counters(self) -> DecoderCounters:
-        return self.decoder.counters
+        return self.stream.decoder_counters
+
+    @property
+    def epochs(self) -> int:
+        """Epochs replayed so far."""
+        return self.stream.counters.epochs
+
+    @property
+    def interrupted(self) -> bool:
+        """True when Ctrl-C ended the replay."""
+        return self.stream.interrupted
 
     def open(self) -> None:
         """Open the source (DeviceError when it cannot be) and set the decoder's date."""
-        self.source.open()
-        self.decoder = StreamDecoder(
-            self.source.path, date_hint=getattr(self.source, "date_hint", None)
-        )
+        self.stream.open()
 
     def rows(self) -> Iterator[ReplayRow]:
         """One row per epoch, in stream order, until the source ends or ``max_epochs``."""
-        try:
-            while not self._full():
-                try:
-                    item = self.source.read(READ_TIMEOUT_S)
-                except EndOfSourceError:
-                    break
-                except KeyboardInterrupt:
-                    log.info("%s: stopped by Ctrl-C", self.source.path)
-                    self.interrupted = True
-                    break
-                if isinstance(item, Chunk):
-                    yield from self._rows_of(self.decoder.feed(item.data, item.rx_time_s))
-                elif item is not None:
-                    yield from self._rows_of([item])
-            yield from self._rows_of(self.decoder.flush())
-        finally:
-            self.source.close()
+        for output in self.stream.run(max_epochs=self.max_epochs):
+            if isinstance(output, SmoothedFix):
+                yield self._row(output)
 
-    def _full(self) -> bool:
-        return self.max_epochs is not None and self.epochs >= self.max_epochs
-
-    def _rows_of(self, reports: list[object]) -> Iterator[ReplayRow]:
-        for report in reports:
-            if isinstance(report, Epoch) and not self._full():
-                self.epochs += 1
-                steps_before = len(self.steps)
-                fix = self.fix_filter.process(report)
-                if self._record:
-                    recorded = len(self.steps) > steps_before and fix.filtered
-                    self.row_steps.append(len(self.steps) - 1 if recorded else None)
-                yield self._row(fix)
-
-    def _on_step(
-        self, dt_s: float, z: FloatArray, r: FloatArray, report: StepReport, fresh: bool
-    ) -> None:
-        c = self.fix_filter.counters
-        resets = c.quality_resets + c.streak_resets
-        restart = fresh or report.reinitialised or resets != self._resets
-        self._resets = resets
-        step = FilterStep(dt_s, z.copy(), r.copy(), report.accepted, restart, self.fix_filter.frame)
-        self.steps.append(step)
+    def _on_fix(self, fix: SmoothedFix) -> None:
+        if self._record:
+            recorded = len(self.steps) > self._steps_seen and fix.filtered
+            self.row_steps.append(len(self.steps) - 1 if recorded else None)
+            self._steps_seen = len(self.steps)
 
     def _row(self, fix: SmoothedFix) -> ReplayRow:
         raw, out = fix.raw, fix.epoch
@@ -215,10 +137,8 @@ class SessionReplay:
                 else None
             )
         else:
-            alt = _height_m(raw) if raw.has_position else None
-        truth = None
-        if self.truth is not None and raw.time_s is not None:
-            truth = self.truth(raw.time_s)
+            alt = raw.height_m if raw.has_position else None
+        truth = None if raw.time_s is None else self.truth(raw.time_s)
         has_position = raw.has_position
         return ReplayRow(
             time_s=raw.time_s,
@@ -227,7 +147,7 @@ class SessionReplay:
             gated=bool(fix.report is not None and fix.report.gated),
             raw_lat_deg=raw.lat_deg if has_position else None,
             raw_lon_deg=raw.lon_deg if has_position else None,
-            raw_alt_m=_height_m(raw) if has_position else None,
+            raw_alt_m=raw.height_m if has_position else None,
             lat_deg=out.lat_deg if has_position else None,
             lon_deg=out.lon_deg if has_position else None,
             alt_m=alt,

@@ -1,6 +1,6 @@
 """Fixed-interval (RTS) smoothing of a replayed session, over the filter's own steps.
 
-The online filter's steps (:class:`~markovgps.daemon.commands.replay.session.FilterStep`: dt, z, R
+The online filter's steps (:class:`~markovgps.daemon.tracking.fix.FilterStep`: dt, z, R
 and the frame, exactly as the daemon's FixFilter fed its bank) are cut into segments at
 every restart of the filter (first fix, outage, RTK hand-over, gate streak, fix-quality
 change). Per segment the data-independent gains are computed once
@@ -36,7 +36,8 @@ from markovgps.core.design import BankDesign
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import gain_schedule, run_schedule
 from markovgps.core.smoother import smooth, smoother_gains
-from markovgps.daemon.commands.replay.session import FilterStep, ReplayRow
+from markovgps.daemon.commands.replay.session import ReplayRow
+from markovgps.daemon.tracking.fix import FilterStep
 
 FloatArray = NDArray[np.float64]
 

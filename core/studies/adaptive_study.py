@@ -1,6 +1,6 @@
 """The study behind ``markovgps simulate --scenario adaptive-quasi-static``.
 
-Six-hour seeded sessions of a :data:`~markovgps.core.comparison.SCENARIOS` scenario. On the
+Six-hour seeded sessions of a :data:`~markovgps.core.studies.comparison.SCENARIOS` scenario. On the
 same sessions (paired) run:
 
 * ``known`` - the filter that knows the true models (gains by :func:`gain_schedule`, all
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .adaptive import (
+from ..adaptive import (
     AdaptiveConfig,
     AdaptiveFilter,
     AxisEstimate,
@@ -35,13 +35,14 @@ from .adaptive import (
     refit_axes,
     widen_for_swap,
 )
-from .chi2 import chi2_quantile
+from ..chi2 import chi2_quantile
+from ..design import AxisDesign, BankDesign, VelocityModel
+from ..errors import ModelError
+from ..kalman import gain_schedule, run_schedule
+from ..models import ErrorModel
+from ..riccati import joseph_covariance
+from ..simulation import simulate, truth_prior_covariance
 from .comparison import Scenario
-from .design import AxisDesign, BankDesign, VelocityModel
-from .errors import ModelError
-from .kalman import gain_schedule, run_schedule
-from .models import ErrorModel
-from .simulation import simulate, truth_prior_covariance
 
 FloatArray = NDArray[np.float64]
 
@@ -169,10 +170,9 @@ def _batch_filter(
     accepted = nis <= threshold
     K = PHt @ inv
     x_new = x + np.einsum("saij,saj->sai", K, y)
-    ikh = np.eye(H.shape[1]) - K @ H
-    P_new = ikh @ P @ np.swapaxes(ikh, -1, -2) + (K * r_axes[None, :, None, :]) @ np.swapaxes(
-        K, -1, -2
-    )
+    KT = np.swapaxes(K, -1, -2)
+    RKT = r_axes[None, :, :, None] * KT
+    P_new = joseph_covariance(P, KT, np.swapaxes(PHt, -1, -2), H, RKT)
     P_new = 0.5 * (P_new + np.swapaxes(P_new, -1, -2))
     acc = accepted[:, None, None]
     return (

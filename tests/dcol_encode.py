@@ -1,4 +1,4 @@
-"""Encoder for Trimble Data Collector (DCOL) frames: test vectors and the simulator.
+"""Encoder for Trimble Data Collector (DCOL) frames: the tests' and benchmarks' vectors.
 
 The inverse of :mod:`~markovgps.drivers.rt17`, :mod:`~markovgps.drivers.gsof`
 and the paging in :mod:`~markovgps.drivers.dcol`: typed values in, complete
@@ -20,23 +20,13 @@ from collections.abc import Sequence
 
 from markovgps.core.errors import ProtocolError
 from markovgps.core.gnss.types import GpsEphemeris, IonUtc
+from markovgps.drivers.dcol import encode_packet
+from markovgps.drivers.epoch import Dops
+from markovgps.drivers.gsof import GsofCurrentTime, GsofPositionTime, GsofSigma, GsofVelocity
+from markovgps.drivers.trimble_records import PositionRecord11, SvMeasurement
 
-from .epoch import Dops
-from .gsof import GsofCurrentTime, GsofPositionTime, GsofSigma, GsofVelocity
-from .trimble_records import PositionRecord11, SvMeasurement
-
-STX = 0x02
-ETX = 0x03
 RAWDATA_PAGE_BYTES = 244
 GENOUT_PAGE_BYTES = 247  # LENGTH <= 0xFA with the 3-byte page header
-
-
-def encode_packet(packet_type: int, data: bytes = b"", status: int = 0) -> bytes:
-    """One DCOL frame; ``data`` is at most 255 bytes."""
-    if len(data) > 255:
-        raise ProtocolError(f"DCOL data of {len(data)} bytes exceeds 255")
-    checksum = (status + packet_type + len(data) + sum(data)) & 0xFF
-    return bytes((STX, status, packet_type, len(data))) + data + bytes((checksum, ETX))
 
 
 def _f(value: float | None) -> float:

@@ -32,13 +32,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .covariance_analysis import position_error_variance
-from .design import AxisDesign, BankDesign, VelocityModel
-from .errors import ModelError
-from .kalman import GainSchedule, gain_schedule, run_schedule
-from .models import ErrorModel, VehicleModel
-from .simulation import SimulatedSessions, simulate, truth_prior_covariance
-from .smoother import smooth, smoother_gains
+from ..covariance_analysis import position_error_variance
+from ..design import AxisDesign, BankDesign, VelocityModel
+from ..errors import ModelError
+from ..kalman import GainSchedule, gain_schedule, run_schedule
+from ..models import ErrorModel, VehicleModel
+from ..simulation import SimulatedSessions, simulate, truth_prior_covariance
+from ..smoother import smooth, smoother_gains
 
 FloatArray = NDArray[np.float64]
 
@@ -157,11 +157,6 @@ class Comparison:
     traces: dict[str, FloatArray] = field(
         default_factory=dict
     )  # filter -> (T, axes) errors, seed 0
-
-
-def _window_rms(err: FloatArray, window: NDArray[np.bool_]) -> FloatArray:
-    """RMS over seeds and window epochs per axis: err (S, T, axes) -> (axes,)."""
-    return np.asarray(np.sqrt(np.mean(err[:, window, :] ** 2, axis=(0, 1))), dtype=np.float64)
 
 
 def _golden_min_log(
