@@ -28,13 +28,12 @@ import time
 import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
-from datetime import date
 from pathlib import Path
 from typing import BinaryIO
 
 from markovgps.core.errors import ProtocolError
 
-from .sources.base import ByteSource, Chunk
+from .sources.base import ByteSource, Chunk, WrappedByteSource
 
 log = logging.getLogger(__name__)
 
@@ -303,7 +302,7 @@ class Recorder:
         self._writer.close()
 
 
-class RecordingTee(ByteSource):
+class RecordingTee(WrappedByteSource):
     """A byte source that records every chunk it delivers (the daemon's optional recorder).
 
     Wraps ``inner`` (typically a reconnecting live source); each chunk ``read`` returns is
@@ -311,27 +310,8 @@ class RecordingTee(ByteSource):
     """
 
     def __init__(self, inner: ByteSource, recorder: Recorder) -> None:
-        self._inner = inner
+        super().__init__(inner)
         self._recorder = recorder
-
-    @property
-    def path(self) -> str:
-        return self._inner.path
-
-    @property
-    def live(self) -> bool:
-        return self._inner.live
-
-    @property
-    def date_hint(self) -> date | None:
-        return self._inner.date_hint
-
-    @property
-    def has_truth(self) -> bool:
-        return self._inner.has_truth
-
-    def truth(self, time_s: float) -> tuple[float, float, float] | None:
-        return self._inner.truth(time_s)
 
     def open(self) -> None:
         self._inner.open()

@@ -166,3 +166,31 @@ class EpochSource(SourceBase):
     @abc.abstractmethod
     def read(self, timeout_s: float) -> Epoch | None:
         """The next epoch, or None after ``timeout_s`` seconds without one."""
+
+
+class WrappedByteSource(ByteSource):
+    """A byte source around another one (``inner``): what describes the device (path,
+    liveness, date hint, truth) is the inner source's. Subclasses add behaviour to
+    ``open``/``read``/``close``."""
+
+    def __init__(self, inner: ByteSource) -> None:
+        self._inner = inner
+
+    @property
+    def path(self) -> str:
+        return self._inner.path
+
+    @property
+    def live(self) -> bool:
+        return self._inner.live
+
+    @property
+    def date_hint(self) -> date | None:
+        return self._inner.date_hint
+
+    @property
+    def has_truth(self) -> bool:
+        return self._inner.has_truth
+
+    def truth(self, time_s: float) -> tuple[float, float, float] | None:
+        return self._inner.truth(time_s)

@@ -21,11 +21,10 @@ import logging
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from datetime import date
 
 from markovgps.core.errors import DeviceLostError, EndOfSourceError
 
-from .base import ByteSource, Chunk, Clock, MonotonicClock
+from .base import ByteSource, Chunk, Clock, MonotonicClock, WrappedByteSource
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +47,7 @@ class Backoff:
 DEFAULT_BACKOFF = Backoff()
 
 
-class ReconnectingSource(ByteSource):
+class ReconnectingSource(WrappedByteSource):
     """A byte source that reopens ``inner`` whenever it is lost, re-sending ``setup``."""
 
     def __init__(
@@ -59,7 +58,7 @@ class ReconnectingSource(ByteSource):
         on_state: StateCallback | None = None,
         clock: Clock | None = None,
     ) -> None:
-        self._inner = inner
+        super().__init__(inner)
         self._setup = tuple(setup)
         self._backoff = backoff
         self._on_state = on_state
@@ -71,25 +70,6 @@ class ReconnectingSource(ByteSource):
         self._ever_connected = False
         self._lock = threading.Lock()
         self.reconnects = 0  # successful reopens after the first open
-
-    @property
-    def path(self) -> str:
-        return self._inner.path
-
-    @property
-    def live(self) -> bool:
-        return self._inner.live
-
-    @property
-    def date_hint(self) -> date | None:
-        return self._inner.date_hint
-
-    @property
-    def has_truth(self) -> bool:
-        return self._inner.has_truth
-
-    def truth(self, time_s: float) -> tuple[float, float, float] | None:
-        return self._inner.truth(time_s)
 
     @property
     def connected(self) -> bool:
