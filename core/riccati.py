@@ -192,7 +192,7 @@ class AxisRiccati:
         e_t = (left * right[:, None, :]).reshape(-1, n)  # T^T E(j)^T, (len * n, n)
         x_t = np.ascontiguousarray(((e_t @ self.vs1_t).reshape(-1, n, n) + self.vu1_t).real)
         z_t = ((e_t @ self.a1_t).reshape(-1, n, n) + self.a2_t).real
-        P: FloatArray = _inverse(z_t) @ x_t  # P^T = P
+        P: FloatArray = stacked_inverse(z_t) @ x_t  # P^T = P
         return P
 
     def settle_index(self, length: int, rtol: float) -> int:
@@ -270,7 +270,7 @@ def _pair_rows(a: InexactArray, pairs: tuple[tuple[int, int], ...], axis: int) -
     return out
 
 
-def _inverse(m: FloatArray) -> FloatArray:
+def stacked_inverse(m: FloatArray) -> FloatArray:
     """Inverses of a stack (L, n, n), by cofactors for n = 2 and 4 (one array operation per
     term for the whole stack, where LAPACK costs a call per matrix), else LAPACK."""
     n = m.shape[-1]

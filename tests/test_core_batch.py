@@ -11,7 +11,7 @@ from markovgps.core.batch import affine_scan, filter_session
 from markovgps.core.design import AxisDesign, BankDesign
 from markovgps.core.kalman import gain_schedule, run_schedule
 from markovgps.core.models import ErrorModel, VehicleModel
-from markovgps.core.riccati import AxisRiccati, _inverse, covariance_step
+from markovgps.core.riccati import AxisRiccati, stacked_inverse, covariance_step
 
 
 @pytest.mark.parametrize("scenario", [QS, VD], ids=lambda s: s.name)
@@ -52,7 +52,7 @@ def test_a_pole_on_the_unit_circle_has_no_closed_form() -> None:
 def test_stacked_inverses_equal_lapacks(n: int) -> None:
     rng = np.random.default_rng(n)
     m = rng.normal(size=(500, n, n)) + 3.0 * np.eye(n)
-    assert np.allclose(_inverse(m), np.linalg.inv(m), rtol=1e-12, atol=1e-12)
+    assert np.allclose(stacked_inverse(m), np.linalg.inv(m), rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("length", [1, 2, 17, 1000])
