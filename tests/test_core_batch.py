@@ -11,7 +11,7 @@ from markovgps.core.batch import affine_scan, filter_session
 from markovgps.core.design import AxisDesign, BankDesign
 from markovgps.core.kalman import gain_schedule, run_schedule
 from markovgps.core.models import ErrorModel, VehicleModel
-from markovgps.core.riccati import AxisRiccati, stacked_inverse, covariance_step
+from markovgps.core.riccati import AxisRiccati, covariance_step, stacked_inverse
 
 
 @pytest.mark.parametrize("scenario", [QS, VD], ids=lambda s: s.name)
