@@ -150,7 +150,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_adaptive(args: argparse.Namespace) -> int:
-    """``--scenario adaptive-*``: the self-calibrating filter's study (core/studies/adaptive_study.py)."""
+    """``--scenario adaptive-*``: the self-calibrating filter's study
+    (core/studies/adaptive_study.py)."""
     from markovgps.core.studies.adaptive_study import run_study, study_json, study_table
 
     if args.plot is not None:
