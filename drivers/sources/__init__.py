@@ -119,7 +119,8 @@ def open_source(
 
     ``setup`` is written after every open of a live byte source (receiver configuration);
     the gpsd source sends its own ?WATCH. ``usb_backend`` is a pyusb backend (tests). Live
-    byte sources come wrapped in :class:`ReconnectingSource`.
+    byte sources come wrapped in :class:`ReconnectingSource`; with ``dcol_poll`` the receiver is
+    polled inside it (:class:`~markovgps.drivers.sources.dcol_poll.DcolPollingSource`).
     """
     device = parse(uri) if isinstance(uri, str) else uri
     factory = BACKENDS.get(device.scheme)
@@ -127,6 +128,14 @@ def open_source(
         raise DeviceError(f"{device.text}: no source for the scheme {device.scheme!r}")
     options = OpenOptions(setup, on_state, backoff, usb_backend)
     source = factory(device, options)
+    settings = device.settings
+    poll_s = None
+    if isinstance(settings, SerialSettings | UsbSettings | TcpSettings):
+        poll_s = settings.dcol_poll_s
+    if poll_s is not None and isinstance(source, ByteSource):
+        from .dcol_poll import DcolPollingSource
+
+        source = DcolPollingSource(source, poll_s)
     if isinstance(source, ByteSource) and source.live:
         return ReconnectingSource(source, setup, backoff, on_state)
     return source

@@ -21,6 +21,9 @@ bytesize     5, 6, 7 or 8                                  8
 rtscts       hardware flow control, 0 or 1                 0
 xonxoff      software flow control, 0 or 1                 0
 exclusive    take an advisory flock on the tty, 0 or 1     1
+dcol_poll    poll a Trimble Data Collector receiver (a     off
+             4000) every this many seconds: GETRAW and
+             GETSVDATA (:mod:`.dcol_poll`)
 ===========  ============================================  =======
 
 ``usb:VID:PID[:SERIAL]`` -- raw USB through pyusb (FTDI vendor mode), hex ids, e.g.
@@ -36,6 +39,7 @@ stopbits     1, 1.5 or 2                                   1
 bytesize     7 or 8                                        8
 latency_ms   FTDI latency timer, 1..255 ms                 16
 interface    USB interface number                          0
+dcol_poll    as for serial:                                off
 ===========  ============================================  =======
 
 ``tcp://HOST:PORT`` -- a TCP client reading raw receiver bytes (NMEA or binary) from a
@@ -45,6 +49,7 @@ receiver or a serial server (ser2net, NetR9 ports).
 option           meaning                                default
 ===============  =====================================  =======
 connect_timeout  seconds to wait for the connection     5
+dcol_poll        as for serial:                         off
 ===============  =====================================  =======
 
 ``gpsd://[HOST[:PORT]]`` -- an upstream gpsd; its TPV/SKY/GST reports become epochs.
@@ -118,6 +123,7 @@ class SerialSettings:
     rtscts: bool = False
     xonxoff: bool = False
     exclusive: bool = True
+    dcol_poll_s: float | None = None  # poll a Data Collector receiver this often
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,6 +134,7 @@ class UsbSettings:
     line: LineSettings = LineSettings()
     latency_ms: int = 16
     interface: int = 0
+    dcol_poll_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,6 +142,7 @@ class TcpSettings:
     host: str
     port: int
     connect_timeout_s: float = 5.0
+    dcol_poll_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -271,6 +279,17 @@ def _loop(raw: str) -> int | None:
     return None if raw == "forever" else _positive_int(raw)
 
 
+def _poll_interval(raw: str) -> float:
+    value = _finite_positive_float(raw)
+    if not 0.05 <= value <= 3600.0:
+        raise ValueError(raw)
+    return value
+
+
+def _dcol_poll(opts: _Options) -> float | None:
+    return opts.get("dcol_poll", _poll_interval, None, "seconds, 0.05..3600")
+
+
 def _line(opts: _Options, bytesizes: tuple[int, ...]) -> LineSettings:
     return LineSettings(
         baud=opts.get("baud", _positive_int, 9600, "a positive integer"),
@@ -284,9 +303,9 @@ def _line(opts: _Options, bytesizes: tuple[int, ...]) -> LineSettings:
 
 _LINE_OPTIONS = ("baud", "parity", "stopbits", "bytesize")
 VALID_OPTIONS: Mapping[str, tuple[str, ...]] = {
-    "serial": (*_LINE_OPTIONS, "rtscts", "xonxoff", "exclusive"),
-    "usb": ("serial", *_LINE_OPTIONS, "latency_ms", "interface"),
-    "tcp": ("connect_timeout",),
+    "serial": (*_LINE_OPTIONS, "rtscts", "xonxoff", "exclusive", "dcol_poll"),
+    "usb": ("serial", *_LINE_OPTIONS, "latency_ms", "interface", "dcol_poll"),
+    "tcp": ("connect_timeout", "dcol_poll"),
     "gpsd": ("device", "connect_timeout"),
     "replay": ("speed", "loop", "rate", "chunk"),
     "sim": ("seed", "motion", "speed"),
@@ -341,6 +360,7 @@ def parse(text: str) -> DeviceUri:
             rtscts=opts.get("rtscts", _flag, False, "0 or 1"),
             xonxoff=opts.get("xonxoff", _flag, False, "0 or 1"),
             exclusive=opts.get("exclusive", _flag, True, "0 or 1"),
+            dcol_poll_s=_dcol_poll(opts),
         )
     elif scheme == "usb":
         parts = target.split(":")
@@ -357,13 +377,17 @@ def parse(text: str) -> DeviceUri:
             line=_line(opts, (7, 8)),
             latency_ms=opts.get("latency_ms", _int_in(1, 255), 16, "1..255"),
             interface=opts.get("interface", _int_in(0, 255), 0, "0..255"),
+            dcol_poll_s=_dcol_poll(opts),
         )
     elif scheme == "tcp":
         if not target.startswith("//"):
             raise UriError(f"{text!r}: expected tcp://HOST:PORT")
         host, port = _host_port(text, target[2:], None, None)
         settings = TcpSettings(
-            host, port, opts.get("connect_timeout", _finite_positive_float, 5.0, "seconds > 0")
+            host,
+            port,
+            opts.get("connect_timeout", _finite_positive_float, 5.0, "seconds > 0"),
+            _dcol_poll(opts),
         )
     elif scheme == "gpsd":
         if target and not target.startswith("//"):
