@@ -13,7 +13,9 @@ import os
 import time
 import tty
 from collections.abc import Callable, Mapping
+from pathlib import Path
 
+import pytest
 from conftest import REPO_ROOT
 
 from markovgps.daemon.config import Overrides, load_daemon_config
@@ -36,6 +38,7 @@ class RecordingServer(GpsdServer):
         super().__init__()
         self.tpvs: list[Mapping[str, object]] = []
         self.activations: list[bool] = []
+        self.announced: list[Mapping[str, object]] = []
 
     def publish_tpv(self, tpv: Mapping[str, object]) -> None:
         self.tpvs.append(tpv)
@@ -43,6 +46,7 @@ class RecordingServer(GpsdServer):
 
     def device_changed(self, device: Mapping[str, object], *, activated: bool) -> None:
         self.activations.append(activated)
+        self.announced.append(device)
         super().device_changed(device, activated=activated)
 
 
@@ -100,6 +104,9 @@ def test_a_serial_source_is_read_by_the_event_loop_until_it_is_unplugged() -> No
                 await asyncio.sleep(0.03)
             await _until(lambda: len(server.tpvs) >= 4, "TPVs")
             assert not thread_items  # every chunk came through the event loop
+            device = server.announced[0]  # the tty's line, as gpsd reports a serial device
+            assert (device["driver"], device["native"], device["bps"], device["parity"],
+                    device["stopbits"]) == ("NMEA0183", 0, 38400, "N", 1)  # fmt: skip
             assert pipeline.active and pipeline.reader_alive
             os.close(master)  # unplug: the tty reads as gone
             await _until(lambda: not pipeline.active, "the device to be reported lost")
@@ -155,3 +162,35 @@ def test_a_source_without_a_descriptor_is_read_by_the_thread() -> None:
             await pipeline.stop()
 
     asyncio.run(asyncio.wait_for(scenario(), 30.0))
+
+
+def test_a_replay_is_announced_as_gpsfakes_pty_with_the_driver_once_identified(
+    gpsd_testdata: Path,
+) -> None:
+    # gpsd announces a DEVICE again when it identifies the driver; behind gpsfake's pty
+    # (4800 8N1) a binary receiver is native 1. Strict clients need every one of the members.
+    log = gpsd_testdata / "trimble" / "trimble-lassen_iq.log"
+
+    async def scenario() -> list[Mapping[str, object]]:
+        server = RecordingServer()
+        pipeline = Pipeline(open_source(f"replay:{log}?speed=inf"), server, _filter())
+        pipeline.start()
+        try:
+            await _until(lambda: len(server.announced) >= 2, "the driver's DEVICE")
+        finally:
+            await pipeline.stop()
+        return server.announced
+
+    first, identified, *_ = asyncio.run(asyncio.wait_for(scenario(), 30.0))
+    assert first["driver"] == "NMEA0183" and first["native"] == 0
+    assert identified["driver"] == "Trimble TSIP"
+    members = {k: identified[k] for k in ("native", "bps", "parity", "stopbits", "cycle")}
+    assert members == {"native": 1, "bps": 4800, "parity": "N", "stopbits": 1, "cycle": 1.0}
+    assert identified["activated"] == first["activated"]
+    assert isinstance(identified["subtype"], str) and identified["mincycle"] == 1.0
+
+
+@pytest.mark.parametrize("uri", ["tcp://127.0.0.1:9", "sim:?seed=1"])
+def test_only_serial_lines_and_ptys_have_line_settings(uri: str) -> None:
+    line = open_source(uri).serial_line
+    assert (line is None) == uri.startswith("tcp:")

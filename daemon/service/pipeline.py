@@ -131,6 +131,9 @@ class Pipeline:
         self._loop_error: MarkovGpsError | None = None  # what ended the loop's reading
         self._silent = False
         self._active = False
+        self._activated_s: float | None = None
+        self._announced_driver = ""
+        self._announced_protocol = ""
 
     # -- lifecycle ---------------------------------------------------------
     def start(self) -> None:
@@ -268,6 +271,10 @@ class Pipeline:
             log.warning("%s: item skipped: %s", self.path, exc)
 
     def _on_frame(self, frame: Frame) -> None:
+        if self._active and frame.protocol != self._announced_protocol:
+            self._announced_protocol = frame.protocol
+            if self._driver_name() != self._announced_driver:
+                self._announce(active=True)  # gpsd: a DEVICE when the driver is identified
         if frame.protocol == "nmea":
             self.server.publish_nmea(frame.raw, device=self.path)
         elif frame.protocol in {"tsip", "tsip1", "dcol"}:
@@ -332,11 +339,22 @@ class Pipeline:
         self._active = active
         if not active:
             self.counters.source_losses += 1
+        self._activated_s = time.time() if active else None
+        self._announce(active)
+
+    def _announce(self, active: bool) -> None:
+        """The DEVICE object for the source as it is now, to the server."""
+        driver = self._announced_driver = self._driver_name()
+        line = self.source.serial_line
         dev = gpsd_json.device_object(
             self.path,
-            driver=self._driver_name(),
-            activated_s=time.time() if active else None,
+            driver=driver,
+            activated_s=self._activated_s,
             deactivated=not active,
+            native=0 if driver in ("NMEA0183", "gpsd") else 1,  # gpsd: 0 NMEA, 1 binary
+            bps=line.baud if line is not None else None,
+            parity=line.parity if line is not None else None,
+            stopbits=int(line.stopbits) if line is not None else None,
             cycle_s=1.0,
         )
         self.server.device_changed(dev, activated=active)

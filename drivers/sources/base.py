@@ -17,7 +17,8 @@ while ``fileno()`` has a descriptor):
   ``loop.add_reader``; ``None`` when the OS gives none (USB, replay) or the source is closed.
   It can change after a reopen, so query it again after a state change;
 * ``live`` is False for replays and simulations (the daemon then reports TPV status 8);
-* ``path`` is the string shown as gpsd's DEVICE ``path``.
+* ``path`` is the string shown as gpsd's DEVICE ``path``; ``serial_line`` the line settings
+  it shows (``PTY_LINE`` for a replay or a simulation, as behind gpsfake's pty).
 
 A :class:`ByteSource` yields :class:`Chunk` values (raw receiver bytes, never parsed here); an
 :class:`EpochSource` yields :class:`~markovgps.drivers.epoch.Epoch` values directly (an
@@ -34,6 +35,11 @@ from types import TracebackType
 from typing import Protocol, Self
 
 from ..epoch import Epoch
+from .uri import LineSettings
+
+# What gpsfake's pty reports (its default ``--speed`` 4800, 8N1): the serial line a replay or a
+# simulation shows in gpsd's DEVICE, as gpsd fed by gpsfake would show it.
+PTY_LINE = LineSettings(baud=4800, parity="N", stopbits=1.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,6 +104,12 @@ class SourceBase(abc.ABC):
     def live(self) -> bool:
         """False for replays and simulations."""
         return True
+
+    @property
+    def serial_line(self) -> LineSettings | None:
+        """The serial line's settings (DEVICE ``bps``/``parity``/``stopbits``); None when the
+        source is no serial line (TCP, gpsd), as gpsd leaves those members out then."""
+        return None
 
     @abc.abstractmethod
     def open(self) -> None:

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from markovgps.core.errors import DeviceLostError, EndOfSourceError
 
 from .base import ByteSource, Chunk, Clock, MonotonicClock
+from .uri import LineSettings
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +79,10 @@ class ReconnectingSource(ByteSource):
     @property
     def live(self) -> bool:
         return self._inner.live
+
+    @property
+    def serial_line(self) -> LineSettings | None:
+        return self._inner.serial_line
 
     @property
     def connected(self) -> bool:

@@ -34,8 +34,8 @@ from typing import BinaryIO
 from markovgps.core.errors import DeviceError, EndOfSourceError, ProtocolError
 
 from ..recording import RecordingHeader, RecordingReader, looks_like_recording
-from .base import ByteSource, Chunk, Clock, MonotonicClock
-from .uri import ReplaySettings
+from .base import PTY_LINE, ByteSource, Chunk, Clock, MonotonicClock
+from .uri import LineSettings, ReplaySettings
 
 log = logging.getLogger(__name__)
 
@@ -73,6 +73,10 @@ class ReplaySource(ByteSource):
     @property
     def live(self) -> bool:
         return False
+
+    @property
+    def serial_line(self) -> LineSettings:
+        return PTY_LINE
 
     @property
     def date_text(self) -> str | None:

@@ -19,7 +19,7 @@ import serial
 from markovgps.core.errors import DeviceError, DeviceLostError
 
 from .base import ByteSource, Chunk
-from .uri import SerialSettings
+from .uri import LineSettings, SerialSettings
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +41,10 @@ class SerialSource(ByteSource):
     @property
     def path(self) -> str:
         return self._settings.path
+
+    @property
+    def serial_line(self) -> LineSettings:
+        return self._settings.line
 
     def open(self) -> None:
         s = self._settings

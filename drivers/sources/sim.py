@@ -32,8 +32,8 @@ from markovgps.core.models import ErrorModel, VehicleModel
 from markovgps.core.simulation import StreamingSimulator, truth_prior_covariance
 
 from ..nmea_out import gga_sentence, gst_sentence, rmc_sentence
-from .base import ByteSource, Chunk, Clock, MonotonicClock
-from .uri import DeviceUri, SimSettings
+from .base import PTY_LINE, ByteSource, Chunk, Clock, MonotonicClock
+from .uri import DeviceUri, LineSettings, SimSettings
 
 #: The simulated site (lat_deg, lon_deg, height above the ellipsoid m) and its geoid separation.
 SIM_SITE = (48.148600, 11.567900, 520.0)
@@ -87,6 +87,10 @@ class SimSource(ByteSource):
     @property
     def live(self) -> bool:
         return False
+
+    @property
+    def serial_line(self) -> LineSettings:
+        return PTY_LINE
 
     def open(self) -> None:
         white = np.empty(6)

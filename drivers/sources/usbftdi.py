@@ -29,7 +29,7 @@ from markovgps.core.errors import DeviceError, DeviceLostError
 
 from . import ftdi
 from .base import ByteSource, Chunk
-from .uri import UsbSettings
+from .uri import LineSettings, UsbSettings
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +67,10 @@ class UsbFtdiSource(ByteSource):
     @property
     def path(self) -> str:
         return self._name
+
+    @property
+    def serial_line(self) -> LineSettings:
+        return self._settings.line
 
     def open(self) -> None:
         dev = self._find()
