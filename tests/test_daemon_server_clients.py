@@ -1,4 +1,5 @@
-"""Real gpsd clients against our server: gpspipe, cgps, Python's gps, gpsdclient, gpsd-client-async.
+"""Real gpsd clients against our server: gpspipe, cgps, Python's gps, gpsdclient, gpsd-client-async,
+gps3, gpsd-py3 and asyncio-gpsd-client.
 
 The server runs in a thread with its own event loop and publishes, every 0.1 s, one NMEA
 sentence, a TPV, a MARKOVGPS extension object, a GST and a SKY, the way the pipeline will.
@@ -178,6 +179,62 @@ def test_gpsd_client_async_rejects_unknown_classes() -> None:
 
     with FeedingServer(with_gst=False) as server, pytest.raises(pydantic.ValidationError):
         asyncio.run(asyncio.wait_for(read(server.port), 20.0))
+
+
+def test_gps3_reads_fixes(feeding_server: FeedingServer) -> None:
+    # gps3 sends ?WATCH={"enable":true,"json":true} with no ";" and no newline
+    gps3 = _import("gps3.gps3")
+    socket, stream = gps3.GPSDSocket(), gps3.DataStream()
+    socket.connect(host="127.0.0.1", port=feeding_server.port)
+    socket.watch()
+    classes: list[str] = []
+    fixes = []
+    deadline = time.monotonic() + 20.0
+
+    def read_until(cls: str, count: int) -> list[str]:
+        lines: list[str] = []
+        while sum(1 for c in classes if c == cls) < count and time.monotonic() < deadline:
+            line = socket.next(timeout=1.0)
+            if line:
+                lines.append(line)
+                classes.append(json.loads(line)["class"])
+                stream.unpack(line)  # skips (and says so on stderr) classes it does not know
+                if classes[-1] == "TPV":
+                    fixes.append((stream.TPV["mode"], stream.TPV["lat"], stream.TPV["lon"]))
+        return lines
+
+    try:
+        read_until("TPV", 5)
+        socket.send('?WATCH={"enable":false}')  # quiet, then ask for DEVICES alone
+        time.sleep(0.3)
+        socket.send("?DEVICES;")
+        read_until("DEVICES", 1 + classes.count("DEVICES"))
+    finally:
+        socket.close()
+    # each next() reads through a new file object, so lines that arrived together can be
+    # lost (with gpsd as with us): the banner comes first, the rest is not certain
+    assert classes[0] == "VERSION"
+    assert fixes[:5] == [(3, LAT_DEG, LON_DEG)] * 5
+    assert stream.DEVICES["devices"][0]["bps"] == 9600
+
+
+def test_gpsd_py3_polls_fixes(feeding_server: FeedingServer) -> None:
+    # gpsd-py3 watches without "json" (nothing streams) and then sends ?POLL; it reads the
+    # last TPV and the last SKY of the POLL, and the device's bps from DEVICES.
+    gpsd = _import("gpsd")
+    gpsd.connect(host="127.0.0.1", port=feeding_server.port)
+    deadline = time.monotonic() + 20.0
+    fixes = []
+    while len(fixes) < 5 and time.monotonic() < deadline:
+        time.sleep(0.1)
+        try:
+            packet = gpsd.get_current()
+        except IndexError:  # the POLL holds no SKY yet: the client cannot cope with that
+            continue
+        fixes.append((packet.mode, *packet.position(), packet.sats, packet.sats_valid))
+    gpsd.gpsd_socket.close()
+    assert fixes == [(3, LAT_DEG, LON_DEG, 12, 8)] * 5
+    assert gpsd.device() == {"path": DEVICE, "speed": 9600, "driver": "NMEA0183"}
 
 
 def test_cgps_shows_the_fix(feeding_server: FeedingServer) -> None:

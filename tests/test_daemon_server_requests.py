@@ -12,6 +12,7 @@ from markovgps.daemon.service.client_requests import (
     Command,
     WatchPolicy,
     apply_watch,
+    is_complete_request,
     is_device_change,
     parse_line,
 )
@@ -107,3 +108,12 @@ def test_apply_watch_accepts_or_explains(argument: dict[str, object]) -> None:
     assert isinstance(result, WatchPolicy) or result.startswith("Invalid WATCH: ")
     line = "?WATCH=" + json.dumps(argument)
     assert all(isinstance(c, Command | BadCommand) for c in parse_line(line))
+
+
+def test_a_request_without_a_line_end_is_complete_when_it_parses() -> None:
+    # gps3 sends ?WATCH={...} with neither ";" nor a newline (gpsd answers what one read gave)
+    assert is_complete_request('?WATCH={"enable":true,"json":true}')
+    assert is_complete_request("?POLL;")
+    assert is_complete_request('?WATCH={"enable":true};?POLL;')
+    for partial in ('?WATCH={"enable":true,"js', "?POL", "?WATCH=", "?DEVICES", "", "junk;"):
+        assert not is_complete_request(partial), partial

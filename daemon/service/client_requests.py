@@ -93,6 +93,21 @@ def parse_line(line: str) -> list[Command | BadCommand]:
     return result
 
 
+def is_complete_request(text: str) -> bool:
+    """True when ``text``, received without a line ending, is a whole request all the same.
+
+    gpsd treats what one read returns as a complete request, and some clients (gps3) send
+    ``?WATCH={...}`` with neither ``;`` nor a newline. We answer such text once it parses
+    to commands that end in ``;`` or a closed JSON object; a request cut in the middle (an
+    open object, a partial name) still waits for the rest.
+    """
+    stripped = text.strip()
+    if not stripped.startswith("?") or stripped[-1] not in ";}":
+        return False
+    commands = parse_line(stripped)
+    return bool(commands) and not any(isinstance(c, BadCommand) for c in commands)
+
+
 _BOOL_MEMBERS = ("enable", "json", "nmea", "scaled", "timing", "split24", "pps", "markovgps")
 _RESET_MEMBERS = ("scaled", "timing", "split24", "pps")
 

@@ -54,6 +54,7 @@ from markovgps.daemon.service.client_requests import (
     WatchPolicy,
     apply_watch,
     device_request_path,
+    is_complete_request,
     is_device_change,
     parse_line,
 )
@@ -194,6 +195,12 @@ class _GpsdClient(_Peer):
             del self._pending[: end + 1]
             self._handle_line(line.rstrip(b"\r").decode("ascii", errors="replace"))
             self._restart_idle_timer()
+        if self.transport is not None and 0 < len(self._pending) <= limit:
+            unterminated = self._pending.decode("ascii", errors="replace")
+            if is_complete_request(unterminated):  # gps3: no ";" and no newline
+                self._pending.clear()
+                self._handle_line(unterminated)
+                self._restart_idle_timer()
         if self.transport is not None and (
             len(self._pending) > limit and self._pending.find(b"\n", 0, limit + 1) < 0
         ):
