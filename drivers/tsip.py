@@ -15,12 +15,16 @@ Decoded (TSIP v0):
 * 0x55 I/O options (height reference), 0x56 ENU velocity (m/s, time of fix)
 * 0x6C / 0x6D satellite selection: fix dimension, PDOP/HDOP/VDOP/TDOP, satellites used
 * 0x8F-20 last fix with extra information (semicircles, mm, scaled velocities, week, leap)
+* 0x8F-23 compact super packet (Copernicus): the same fix in 29 bytes
 * 0x8F-AB primary timing (time of week s, week, leap), 0x8F-AC supplemental timing
   (receiver mode, decoding status, LLA in radians/metres HAE)
 
 Decoded (TSIP v1, RES 720): 0xA1-00 timing (week, time of week, UTC offset), 0xA1-11
 position (LLA or ECEF, HAE or MSL, ENU velocity, fix type, surveyed flag), 0xA2-00
-satellites (one per packet), 0xA3-11 receiver status (DOPs, status).
+satellites (one per packet), 0xA3-11 receiver status (DOPs, status). As gpsd reads 0xA3-11:
+status 1 and 255 (time fix, OD mode) make the fix 3-D, and a PDOP over 10 means dead
+reckoning (status 5; the receiver keeps sending positions, served as fixes). gpsd's status
+0 -> 2-D is not followed: a 3-D fix from 0xA1-11 stays 3-D.
 
 Ignored: everything else (versions, configuration replies, alarms, raw measurements 0x5A,
 ECEF fixes 0x42/0x83, tracking status 0x5C/0x5D, ephemerides). A packet of a decoded type
@@ -35,7 +39,7 @@ resolved to the one nearest the hint.
 Positions in semicircles (0x8F-20) are scaled by 180 / 2^31 degrees; gpsd uses
 180 / (2^31 - 1), so its printed 9th decimal can differ (by at most 2.5e-8 degrees, 3 mm).
 
-Epoch assembly: packets with a time of fix (8F-20, 4A, 84, 56, 8F-AB, A1-00) carry the
+Epoch assembly: packets with a time of fix (8F-20, 8F-23, 4A, 84, 56, 8F-AB, A1-00) carry the
 tag; the others join the current tag. A new tag starts a new cycle, and the packet type
 seen last in the previous cycle (once) is learned as the cycle ender, so the epoch is
 emitted as soon as the ender arrives, or at the next tag / :meth:`TsipDecoder.flush`.
@@ -65,10 +69,13 @@ log = logging.getLogger(__name__)
 SEMICIRCLE_DEG = 180.0 / 2**31
 MAX_CYCLE_KEYS = 100
 SAME_TAG_S = 0.005
+# A TSIP v1 status (0xA3-11) PDOP above this means the receiver is dead reckoning (as gpsd).
+DEAD_RECKONING_PDOP = 10.0
 _F32x5 = struct.Struct(">5f")
 _F32x4 = struct.Struct(">4f")
 _LLA_DP = struct.Struct(">4df")
 _8F20 = struct.Struct(">BBhhhIiIiBBBBBBH")  # subcode .. week (offsets 0-31)
+_8F23 = struct.Struct(">BIHBBiIihhh")  # subcode .. up velocity (offsets 0-26)
 _8FAB = struct.Struct(">BIHhB")
 _A100 = struct.Struct(">IHBBBBBHBBBh")
 _A111 = struct.Struct(">BBddd6f")
@@ -281,6 +288,8 @@ class TsipDecoder:
             subcode = data[0]
             if subcode == 0x20:
                 self._last_fix_extra(data, out)
+            elif subcode == 0x23:
+                self._compact_fix(data, out)
             elif subcode == 0xAB:
                 self._primary_timing(data, out)
             elif subcode == 0xAC:
@@ -357,6 +366,29 @@ class TsipDecoder:
         scale = 0.02 if vel_scale & 1 else 0.005
         if -0x8000 not in (east, north, up):
             cycle.vel_enu_mps = (east * scale, north * scale, up * scale)
+        self._semicircle_fix(cycle, lat, lon, alt_mm, flags)
+        cycle.satellites_used = n_sv
+
+    def _compact_fix(self, data: bytes, out: list[Epoch | Sky]) -> None:
+        """0x8F-23 compact super packet (Copernicus): a complete fix (29 or more data bytes).
+
+        Time of week (ms), week, GPS-UTC offset, fix flags (bit 0: no fix, 1: DGPS, 2: 2-D,
+        5: velocity scale 0.02 m/s instead of 0.005), latitude/longitude in semicircles, height
+        above the ellipsoid in mm, ENU velocity in scale units.
+        """
+        if len(data) < 29:
+            raise ValueError(f"8F-23 with {len(data)} bytes")
+        _, tow_ms, week, leap_s, flags, lat, lon, alt_mm, east, north, up = _8F23.unpack(data[:27])
+        if leap_s > 10:
+            self._leap_s = leap_s
+        self._week = self._full_week(week, self._leap_s)
+        cycle = self._tag(self._week * SECONDS_PER_WEEK + tow_ms / 1000.0, out, "tsip")
+        scale = 0.02 if flags & 0x20 else 0.005
+        cycle.vel_enu_mps = (east * scale, north * scale, up * scale)
+        self._semicircle_fix(cycle, lat, lon, alt_mm, flags)
+
+    def _semicircle_fix(self, cycle: _Cycle, lat: int, lon: int, alt_mm: int, flags: int) -> None:
+        """Position and fix flags of 0x8F-20 / 0x8F-23 (semicircles, mm above the ellipsoid)."""
         lon_deg = lon * SEMICIRCLE_DEG
         cycle.lat_deg = lat * SEMICIRCLE_DEG
         cycle.lon_deg = lon_deg - 360.0 if lon_deg > 180.0 else lon_deg
@@ -366,7 +398,6 @@ class TsipDecoder:
         else:
             cycle.mode = FixMode.FIX_2D if flags & 0x04 else FixMode.FIX_3D
             cycle.status = FixStatus.DGPS if flags & 0x02 else FixStatus.AUTONOMOUS
-        cycle.satellites_used = n_sv
 
     def _primary_timing(self, data: bytes, out: list[Epoch | Sky]) -> None:
         """0x8F-AB: time of week (s), week, GPS-UTC offset."""
@@ -467,6 +498,8 @@ class TsipDecoder:
         if cycle is None:
             return
         cycle.dops = Dops(hdop=hdop, vdop=vdop, pdop=pdop, tdop=tdop)
+        if status in (1, 255):
+            cycle.mode = FixMode.FIX_3D  # gpsd: "3D (time only)", "GPS time fix (OD mode)"
         if status in (0, 4, 5, 6):
             if cycle.status is None:
                 cycle.status = FixStatus.AUTONOMOUS
@@ -474,6 +507,8 @@ class TsipDecoder:
             cycle.status = FixStatus.UNKNOWN
         elif status == 255:
             cycle.status = FixStatus.TIME_ONLY
+        if pdop > DEAD_RECKONING_PDOP:
+            cycle.status = FixStatus.DEAD_RECKONING  # gpsd's reading of a PDOP over 10
 
 
 # TSIP v1 satellite type -> constellation (as the NMEA talker would name it).

@@ -180,13 +180,18 @@ def test_resolution_timing_superpackets() -> None:
     assert got[0].alt_hae_m == pytest.approx(ALT_M)
 
 
-def tsip1_cycle(tow_s: int, surveyed: bool) -> bytes:
+def tsip1_cycle(
+    tow_s: int, surveyed: bool, *, fix_type: int = 2, status: int | None = None, pdop: float = 1.7
+) -> bytes:
     a100 = struct.pack(">IHBBBBBHBBBhfff", tow_s, WEEK, 0, 0, 0, 1, 1, 2022, 0, 0, 3, LEAP, 0, 0, 0)
     a111 = struct.pack(
-        ">BBddd6f", 1 if surveyed else 0, 2, LAT_DEG, LON_DEG, ALT_M, 0.5, 0.25, -0.125, 1.7, 3, 4
-    )
+        ">BBddd6f", 1 if surveyed else 0, fix_type, LAT_DEG, LON_DEG, ALT_M, 0.5, 0.25, -0.125,
+        pdop, 3, 4,
+    )  # fmt: skip
     a200 = struct.pack(">BBBfffII", 1, 1, 12, 123.0, 45.0, 41.5, 0b111, tow_s)
-    a311 = struct.pack(">BBB5f", 6, 255 if surveyed else 0, 100, 1.7, 0.9, 1.4, 1.0, 30.0)
+    if status is None:
+        status = 255 if surveyed else 0
+    a311 = struct.pack(">BBB5f", 6, status, 100, pdop, 0.9, 1.4, 1.0, 30.0)
     return (
         tsip1(0xA1, 0x00, a100)
         + tsip1(0xA1, 0x11, a111)
@@ -206,6 +211,50 @@ def test_tsip_v1_position_time_and_satellites() -> None:
     assert got[1].dops is not None and got[1].dops.hdop == pytest.approx(0.9)
     skies = [r for r in reports if isinstance(r, Sky)]
     assert skies and skies[0].satellites[0].prn == 12 and skies[0].satellites[0].used
+
+
+@pytest.mark.parametrize("status", [1, 255])
+def test_tsip_v1_dead_reckoning_keeps_the_position_as_a_3d_fix(status: int) -> None:
+    # gpsd (driver_tsip.c, 0xA3-11): status 1 or 255 makes the fix 3-D whatever 0xA1-11's fix
+    # type said, and a PDOP over 10 means dead reckoning; the receiver goes on sending
+    # positions, and gpsd serves them.
+    got = only_epochs(decode(tsip1_cycle(500, False, fix_type=0, status=status, pdop=25.0)))
+    assert len(got) == 1
+    assert (got[0].mode, got[0].status) == (FixMode.FIX_3D, FixStatus.DEAD_RECKONING)
+    assert (got[0].lat_deg, got[0].lon_deg, got[0].alt_hae_m) == (LAT_DEG, LON_DEG, ALT_M)
+    # a PDOP of 10 or less is no dead reckoning; no fix stays no fix for status 2 and 3
+    normal = only_epochs(decode(tsip1_cycle(500, False, fix_type=2, status=0, pdop=2.0)))[0]
+    assert (normal.mode, normal.status) == (FixMode.FIX_3D, FixStatus.AUTONOMOUS)
+    lost = only_epochs(decode(tsip1_cycle(500, False, fix_type=0, status=3, pdop=2.0)))[0]
+    assert lost.mode == FixMode.NO_FIX and lost.lat_deg is None
+
+
+def compact_fix(tow_ms: int, flags: int = 0x20, week: int = WEEK) -> bytes:
+    """0x8F-23 with the test position, 1 m/s east, -0.5 north, 0.1 up (0.02 m/s units)."""
+    lat = round(LAT_DEG / 180.0 * 2**31)
+    lon = round((LON_DEG % 360.0) / 180.0 * 2**31)  # unsigned: east of 180 is > 2^31
+    data = struct.pack(">BIHBBiIihhh", 0x23, tow_ms, week, LEAP, flags, lat, lon,
+                       round(ALT_M * 1000), 50, -25, 5)  # fmt: skip
+    return tsip(b"\x8f" + data + bytes(2))  # 29 data bytes
+
+
+def test_compact_fix_superpacket() -> None:
+    # gpsd's decode_x8f_23: Copernicus II sends its fixes as 8F-23, with 0x6D for the DOPs
+    stream = compact_fix(345_600_250) + all_in_view(4, (3, 7, 11, 19)) + compact_fix(345_601_250)
+    got = only_epochs(decode(stream))
+    assert [e.time_s for e in got] == [utc_of(WEEK, 345_600.25), utc_of(WEEK, 345_601.25)]
+    first = got[0]
+    assert first.lat_deg == pytest.approx(LAT_DEG, abs=1e-7)
+    assert first.lon_deg == pytest.approx(LON_DEG, abs=1e-7)
+    assert first.alt_hae_m == pytest.approx(ALT_M)
+    assert first.vel_enu_mps == pytest.approx((1.0, -0.5, 0.1))
+    assert (first.mode, first.status) == (FixMode.FIX_3D, FixStatus.AUTONOMOUS)
+    assert first.satellites_used == 4
+    assert first.dops is not None and first.dops.pdop == pytest.approx(1.8)
+    slow = only_epochs(decode(compact_fix(1000, flags=0x06)))[0]  # 0.005 m/s units, 2-D DGPS
+    assert (slow.mode, slow.status) == (FixMode.FIX_2D, FixStatus.DGPS)
+    assert slow.vel_enu_mps == pytest.approx((0.25, -0.125, 0.025))
+    assert only_epochs(decode(compact_fix(1000, flags=0x01)))[0].mode == FixMode.NO_FIX
 
 
 def test_truncated_packet_of_a_decoded_type_is_counted() -> None:
