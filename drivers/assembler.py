@@ -45,6 +45,7 @@ from datetime import date
 
 from .epoch import Discards, Dops, Epoch, FixMode, FixStatus, ReceiverSigmas
 from .nmea import (
+    NmeaAltitude,
     NmeaGrid,
     NmeaGsa,
     NmeaGst,
@@ -304,6 +305,8 @@ class NmeaAssembler:
         gsa_by_talker: dict[str, NmeaGsa] = {}
         gst: NmeaGst | None = None
         vtg: NmeaVtg | None = None
+        garmin: NmeaAltitude | None = None
+        magvar: float | None = None
         tod_ms = pending.tag_ms
         has_altitude = False
         for record in pending.records:
@@ -366,6 +369,8 @@ class NmeaAssembler:
                     speed = record.speed_mps
                 if record.track_deg is not None:
                     track = record.track_deg
+                if record.magvar_deg is not None:
+                    magvar = record.magvar_deg
             elif isinstance(record, NmeaGsa):
                 gsa_by_talker[f"{record.talker}:{record.system_id}"] = record
                 if record.nav_mode in (1, 2, 3):
@@ -378,6 +383,8 @@ class NmeaAssembler:
                 gst = record
             elif isinstance(record, NmeaVtg):
                 vtg = record
+            elif isinstance(record, NmeaAltitude):
+                garmin = record
             elif isinstance(record, NmeaGrid) and quality_status is None:
                 quality_status = record.status
         if vtg is not None and vtg.valid:
@@ -385,10 +392,16 @@ class NmeaAssembler:
                 speed = vtg.speed_mps
             if track is None:
                 track = vtg.track_deg
+        if garmin is not None and garmin.alt_msl_m is not None and alt_msl is None:
+            # Garmin's altitude (whole feet) where no sentence of the cycle gave a better one;
+            # gpsd takes its mode as well, which lifts a 2-D RMC/GLL fix to 3-D
+            alt_msl = garmin.alt_msl_m
+            if garmin.nav_mode == FixMode.FIX_3D and mode == FixMode.FIX_2D:
+                mode = FixMode.FIX_3D
         status = quality_status if quality_status is not None else faa_status
         if mode < FixMode.FIX_2D:
             status = FixStatus.UNKNOWN
-            lat = lon = alt_msl = alt_hae = speed = track = None
+            lat = lon = alt_msl = alt_hae = speed = track = magvar = None
         elif mode == FixMode.FIX_2D:
             alt_msl = alt_hae = None
         used_by_gnss = _used_by_gnss(gsa_by_talker.values())
@@ -420,6 +433,7 @@ class NmeaAssembler:
             geoid_sep_m=geoid_sep,
             speed_mps=speed,
             track_deg=track,
+            magvar_deg=magvar,
             satellites_used=sats_used,
             dops=dops,
             sigmas=sigmas,
@@ -442,6 +456,9 @@ class NmeaAssembler:
                 for _, group in pending.gsv_done
                 for s in group
             )
+            if all(s.azimuth_deg == 0.0 for s in satellites):
+                # gpsd: every azimuth 0 is a receiver's "no data" (SiRF, Skytraq), not a view
+                satellites = ()
             sky = Sky(self.device, time_s, satellites, dops, sats_used, "nmea")
         return epoch, sky
 

@@ -103,6 +103,7 @@ class Epoch:
     sigmas: ReceiverSigmas | None = None
     discards: Discards = Discards()
     protocol: str = ""  # "nmea", "tsip", "tsip1", "dcol", "gsof", "gpsd", "sim"
+    magvar_deg: float | None = None  # magnetic variation (declination) the receiver gave, + east
 
     @property
     def has_position(self) -> bool:

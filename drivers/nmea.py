@@ -13,6 +13,8 @@ Decoded (any talker: GP, GN, GL, GA, GB, BD, QZ, ...):
 * Trimble ``$PTNL,GGK`` -> :class:`NmeaPosition` (height with its ``EHT``/``GHT`` prefix)
 * Trimble ``$PTNL,PJK`` -> :class:`NmeaGrid` (local grid; only its time and quality are
   used by epoch assembly)
+* Garmin ``$PGRMZ`` -> :class:`NmeaAltitude` (altitude in feet, MSL as gpsd takes it, and the
+  fix dimension)
 * GSA -> :class:`NmeaGsa`, GSV -> :class:`NmeaGsv`, GST -> :class:`NmeaGst`,
   ZDA -> :class:`NmeaZda`, VTG -> :class:`NmeaVtg`
 
@@ -32,6 +34,8 @@ Rules, chosen to match gpsd where the two reference parsers differ:
   ``$GPGSA,A,1,,,,``); a GSV whose field count is not 4n (+1 for the NMEA 4.10 signal ID)
   is malformed.
 * Speeds are converted from knots (RMC, VTG) or km/h (VTG when knots are absent) to m/s.
+* RMC's magnetic variation is east-positive (gpsd's TPV ``magvar``); 0.0 counts as absent, as
+  gpsd reads it (receivers send ``0.0,E`` for "unknown").
 """
 
 from __future__ import annotations
@@ -45,6 +49,8 @@ from markovgps.core.errors import ProtocolError
 from .epoch import FixStatus
 
 KNOT_MPS = 1852.0 / 3600.0
+FOOT_M = 0.3048
+MAGVAR_UNKNOWN_DEG = 0.09  # gpsd: a variation this small is a receiver's "0.0,E" placeholder
 KMH_MPS = 1.0 / 3.6
 DOP_INVALID = 99.0
 
@@ -78,6 +84,16 @@ class NmeaPosition:
     hdop: float | None = None
     speed_mps: float | None = None
     track_deg: float | None = None
+    magvar_deg: float | None = None  # magnetic variation, + east (RMC)
+
+
+@dataclass(frozen=True, slots=True)
+class NmeaAltitude:
+    """Garmin ``$PGRMZ``: altitude (m, from feet; MSL as gpsd reads it) and the fix dimension
+    (``nav_mode`` 1 none, 2 2D, 3 3D), for the current cycle."""
+
+    alt_msl_m: float | None
+    nav_mode: int | None
 
 
 @dataclass(frozen=True, slots=True)
@@ -159,7 +175,9 @@ class NmeaVtg:
     valid: bool
 
 
-NmeaRecord = NmeaPosition | NmeaGrid | NmeaGsa | NmeaGsv | NmeaGst | NmeaZda | NmeaVtg
+NmeaRecord = (
+    NmeaPosition | NmeaGrid | NmeaGsa | NmeaGsv | NmeaGst | NmeaZda | NmeaVtg | NmeaAltitude
+)
 
 _GGA_STATUS = {
     0: FixStatus.UNKNOWN,
@@ -332,6 +350,26 @@ def _rmc(talker: str, f: list[str]) -> NmeaPosition:
         status if valid else FixStatus.UNKNOWN,
         speed_mps=None if speed_kn is None else speed_kn * KNOT_MPS,
         track_deg=_float(f[8]),
+        magvar_deg=_magvar(f[10], f[11]),
+    )
+
+
+def _magvar(value: str, direction: str) -> float | None:
+    """RMC magnetic variation, + east; None when absent or a zero placeholder."""
+    magvar = _float(value)
+    if magvar is None or abs(magvar) <= MAGVAR_UNKNOWN_DEG:
+        return None
+    sign = {"E": 1.0, "W": -1.0}.get(direction[:1])
+    return None if sign is None else sign * magvar  # gpsd: no direction, no variation
+
+
+def _pgrmz(f: list[str]) -> NmeaAltitude:
+    _pad(f, 4)
+    altitude_ft = _float(f[1]) if f[2] == "f" else None
+    nav_mode = _int(f[3])
+    return NmeaAltitude(
+        None if altitude_ft is None else altitude_ft * FOOT_M,
+        nav_mode if nav_mode in (1, 2, 3) else None,
     )
 
 
@@ -533,6 +571,8 @@ def parse_sentence(payload: bytes) -> NmeaRecord | None:
     fields = text.split(",")
     address = fields[0]
     if address[:1] == "P":
+        if address == "PGRMZ":
+            return _pgrmz(fields)
         if address == "PTNL" and len(fields) > 1:
             if fields[1] == "GGK":
                 return _ggk(fields)

@@ -15,7 +15,7 @@ from pynmeagps import VALCKSUM, NMEAReader
 
 from markovgps.drivers import nmea
 from markovgps.drivers.decoder import StreamDecoder
-from markovgps.drivers.epoch import FixStatus
+from markovgps.drivers.epoch import Epoch, FixStatus
 from markovgps.drivers.framing import Framer
 from markovgps.drivers.gpsd_log import read_gpsd_log
 
@@ -94,6 +94,13 @@ def _expected(record: object, ref: object) -> dict[str, tuple[object, object]]:
             if isinstance(day, datetime.date):
                 theirs = (day.year % 100, day.month, day.day)
             pairs["date"] = (record.date, theirs)
+            magvar, direction = g(ref, "mv"), g(ref, "mvEW")
+            if magvar in ("", None) or abs(float(str(magvar))) <= nmea.MAGVAR_UNKNOWN_DEG:
+                expected = None
+            else:
+                sign = {"E": 1.0, "W": -1.0}.get(str(direction))
+                expected = None if sign is None else sign * float(str(magvar))
+            pairs["mv"] = (record.magvar_deg, expected)
         if kind == "GNS":
             mode = str(g(ref, "posMode") or "")[:1]
             safe = g(ref, "navStatus") not in ("U", "V")
@@ -288,3 +295,24 @@ def test_we_reject_what_pynmeagps_keeps_as_empty(body: str, field: str) -> None:
     assert getattr(NMEAReader.parse(_sentence(body), validate=VALCKSUM), field) == ""
     with pytest.raises(nmea.NmeaFieldError):
         nmea.parse_sentence(body.encode())
+
+
+def test_garmin_altitude_in_feet_makes_a_3d_fix() -> None:
+    # gpsd's processPGRMZ: altitude in feet ("f"), taken as MSL, and the fix dimension
+    record = nmea.parse_sentence(b"PGRMZ,246,f,3")
+    assert record == nmea.NmeaAltitude(246 * 0.3048, 3)
+    assert nmea.parse_sentence(b"PGRMZ,,f,1") == nmea.NmeaAltitude(None, 1)
+    rmc = "GPRMC,225310,A,4527.458,S,16709.165,E,000.0,094.5,060601,024.1,W"
+    decoder = StreamDecoder("garmin", datetime.date(2001, 6, 6))
+    cycles = (_sentence(rmc) + _sentence("PGRMZ,48,f,3")) * 2
+    epochs = [r for r in decoder.feed(cycles) + decoder.flush() if isinstance(r, Epoch)]
+    epoch = epochs[0]
+    assert int(epoch.mode) == 3
+    assert epoch.alt_msl_m == pytest.approx(48 * 0.3048)
+    assert epoch.magvar_deg == pytest.approx(-24.1)
+    # a GGA's altitude (decimetres) is kept over PGRMZ's whole feet
+    gga = "GPGGA,225310,4527.458,S,16709.165,E,1,05,2.1,14.6,M,1.1,M,,"
+    decoder = StreamDecoder("garmin", datetime.date(2001, 6, 6))
+    cycles = (_sentence(gga) + _sentence("PGRMZ,48,f,3")) * 2
+    epochs = [r for r in decoder.feed(cycles) + decoder.flush() if isinstance(r, Epoch)]
+    assert epochs[0].alt_msl_m == pytest.approx(14.6)

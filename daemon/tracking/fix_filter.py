@@ -406,6 +406,7 @@ class FixFilter:
             epoch.sigmas,
             epoch.discards,
             epoch.protocol,
+            epoch.magvar_deg,
         )
         var_e, var_n, var_u = P.item(0, 0), P.item(n, n), P.item(2 * n, 2 * n)
         unc = FixUncertainty(
