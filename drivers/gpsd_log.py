@@ -17,6 +17,7 @@ A file without a header (a plain capture) is all body.
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from datetime import date
 from pathlib import Path
@@ -24,15 +25,26 @@ from pathlib import Path
 DATE_COMMENT_PREFIX = b" Date: "
 
 
+_DATE = re.compile(r"(\d{4})-(\d{1,2})-(\d{1,2})(?!\d)")
+
+
+def parse_log_date(text: str) -> date | None:
+    """The date at the start of a ``# Date:`` value: ``yyyy-mm-dd``, the month and day with one
+    digit or two (``2020-2-1``, as some contributors write it); None when it is none."""
+    match = _DATE.match(text.strip())
+    if match is None:
+        return None
+    try:
+        return date(*map(int, match.groups()))
+    except ValueError:
+        return None
+
+
 def parse_date_comment(payload: bytes) -> date | None:
     """The date of a ``# Date: yyyy-mm-dd`` comment payload (text after ``#``), else None."""
     if not payload.startswith(DATE_COMMENT_PREFIX):
         return None
-    text = payload[len(DATE_COMMENT_PREFIX) :].strip()[:10].decode("ascii", "replace")
-    try:
-        return date.fromisoformat(text)
-    except ValueError:
-        return None
+    return parse_log_date(payload[len(DATE_COMMENT_PREFIX) :].decode("ascii", "replace"))
 
 
 @dataclass(frozen=True, slots=True)

@@ -3,7 +3,11 @@
 For every NMEA and TSIP log in the shared test data, gpsd's expected epochs are the last TPV
 per ``time`` with a position and mode >= 2. Each must have an epoch of ours with the same
 time and mode, lat/lon within 1e-6 degrees and, where both report it, the same height
-(altHAE with altHAE, altMSL with altMSL) within 0.05 m. At least 98 % must match; every
+(altHAE with altHAE, altMSL with altMSL) within 0.05 m; ``markovgps decode``'s TPV must have
+gpsd's altHAE where the receiver gave altMSL and the geoid separation, and where it gives a
+magnetic variation, gpsd's. Its epx/epy/epv are 1.96 times the sigmas of gpsd's GST of the
+same time (gpsd itself prints DOP times a constant), and its satellites are the ones of
+gpsd's SKY objects. At least 98 % must match; every
 remaining difference must be listed in ``KNOWN_DIFFERENCES`` with its reason (and every
 entry there must still be a difference, so the table cannot go stale).
 
@@ -20,13 +24,18 @@ from pathlib import Path
 
 import pytest
 
+from markovgps.daemon.commands.decode import tpv_as_received
+from markovgps.daemon.service import gpsd_json
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch
 from markovgps.drivers.framing import Framer
 from markovgps.drivers.gpsd_log import read_gpsd_log
+from markovgps.drivers.sky import Sky
 
 LATLON_TOL_DEG = 1e-6
 HEIGHT_TOL_M = 0.05
+MAGVAR_TOL_DEG = 0.05  # gpsd prints magvar with one decimal
+EP_TOL_M = 0.0015  # our ep* from gpsd's GST (printed %.3f), times 1.96, printed %.3f
 REQUIRED_FRACTION = 0.98
 
 # (log name, gpsd's time) -> why our epoch differs. Each reason was checked by hand.
@@ -97,6 +106,24 @@ def _unix_s(iso: str) -> float:
     return datetime.fromisoformat(iso.replace("Z", "+00:00")).timestamp()
 
 
+def _compare_members(tpv: dict[str, object], ours: Epoch) -> str | None:
+    """altHAE (gpsd computes it from altMSL and the receiver's separation) and magvar (the
+    receiver's, where it gave one; gpsd prints %.1f) of our decode TPV against gpsd's."""
+    mine = {k: v for k, v in tpv_as_received(ours).items() if v is not None}  # as printed
+    if "altHAE" in tpv and ours.geoid_sep_m is not None and ours.alt_msl_m is not None:
+        if "altHAE" not in mine:
+            return "no altHAE although the receiver gave altMSL and geoidSep"
+        theirs = float(str(tpv["altHAE"]))
+        if abs(float(str(mine["altHAE"])) - theirs) > HEIGHT_TOL_M:
+            return f"altHAE {mine['altHAE']} (gpsd {theirs})"
+    if "magvar" in mine:
+        if "magvar" not in tpv:
+            return f"magvar {mine['magvar']} (gpsd none)"
+        if abs(float(str(mine["magvar"])) - float(str(tpv["magvar"]))) > MAGVAR_TOL_DEG:
+            return f"magvar {mine['magvar']} (gpsd {tpv['magvar']})"
+    return None
+
+
 def _compare(name: str, tpv: dict[str, object], ours: Epoch | None) -> str | None:
     if ours is None:
         return "no epoch with this time"
@@ -112,7 +139,7 @@ def _compare(name: str, tpv: dict[str, object], ours: Epoch | None) -> str | Non
             theirs = float(str(tpv[member]))
             if abs(value - theirs) > HEIGHT_TOL_M:
                 return f"{member} {value} (gpsd {theirs})"
-    return None
+    return _compare_members(tpv, ours)
 
 
 def _comparisons(root: Path) -> list[Comparison]:
@@ -184,3 +211,73 @@ def test_accepted_sentences_are_the_ones_gpsd_echoes(gpsd_testdata: Path) -> Non
         if ours != _echoed_sentences(log_path.with_name(log_path.name + ".chk")):
             differing.add(log_path.name)
     assert differing == set(PACKETIZER_DIFFERENCES)
+
+
+# Logs whose satellites (all PRNs of all SKY objects) differ from gpsd's, with the reason.
+SKY_DIFFERENCES: dict[str, str] = {
+    "garmin17n.log": "its only GSV set lacks part 1; gpsd reports the parts it got, we drop it",
+    "quectel-eg25-g.log": "BeiDou comes in Quectel's $PQGSV, which gpsd reads and we do not",
+    "quectel-eg25-g-2.log": "as above ($PQGSV)",
+    "quectelLC79D-1.log": (
+        "GSV sets whose parts change signal ID mid-set (4 parts, 1 satellite in part 3); "
+        "gpsd keeps them, we drop the set"
+    ),
+    "trimble-lassen_iq-3dfix.log": "TSIP satellite packets (0x47, 0x5C, 0x6D) give no SKY yet",
+    "trimble-lassen_iq.log": "as above",
+    "trimble-ressmt360-dr.log": "as above (0x5D)",
+    "trimble-smtx.log": "as above (0x5D)",
+}
+
+
+def _chk_objects(log_path: Path, cls: str) -> list[dict[str, object]]:
+    chk = log_path.with_name(log_path.name + ".chk")
+    prefix = '{"class":"' + cls + '"'
+    lines = chk.read_text(encoding="utf-8", errors="replace").splitlines()
+    return [json.loads(line) for line in lines if line.startswith(prefix)]
+
+
+def test_satellites_are_gpsds(gpsd_testdata: Path) -> None:
+    differing = {}
+    for log_path in _logs(gpsd_testdata):
+        theirs = {
+            int(str(sat["PRN"]))
+            for sky in _chk_objects(log_path, "SKY")
+            for sat in sky.get("satellites", [])  # type: ignore[attr-defined]
+        }
+        ours = set()
+        for report in _decode(log_path):
+            sky = gpsd_json.sky_object(report) if isinstance(report, Sky) else None
+            ours |= {int(str(s["PRN"])) for s in (sky or {}).get("satellites", [])}  # type: ignore[attr-defined]
+        if ours != theirs:
+            differing[log_path.name] = (sorted(theirs - ours)[:5], sorted(ours - theirs)[:5])
+    assert set(differing) == set(SKY_DIFFERENCES), differing
+
+
+def test_error_estimates_are_the_receivers_gst_at_95_percent(gpsd_testdata: Path) -> None:
+    compared = 0
+    for log_path in _logs(gpsd_testdata):
+        gsts = {str(g["time"]): g for g in _chk_objects(log_path, "GST") if "time" in g}
+        if not gsts:
+            continue
+        for report in _decode(log_path):
+            if not isinstance(report, Epoch) or report.time_s is None or not report.has_position:
+                continue
+            gst = gsts.get(gpsd_json.iso8601_ms(report.time_s))
+            if gst is None or "lat" not in gst or "lon" not in gst:
+                continue
+            tpv = tpv_as_received(report)
+            pairs = [("epx", "lon"), ("epy", "lat")]
+            if report.mode == 3 and "alt" in gst:
+                pairs.append(("epv", "alt"))
+            for member, sigma in pairs:
+                expected = gpsd_json.Z95_1D * float(str(gst[sigma]))
+                assert abs(float(str(tpv[member])) - expected) <= EP_TOL_M, (log_path, tpv)
+            # the 95 % circle of a covariance with largest eigenvalue l lies between
+            # 1.96 sqrt(l) and 2.4477 sqrt(l) (the 2-D chi radius), and l lies between the
+            # larger diagonal element and the trace
+            var_lat, var_lon = float(str(gst["lat"])) ** 2, float(str(gst["lon"])) ** 2
+            eph = float(str(tpv["eph"]))
+            low = gpsd_json.Z95_1D * max(var_lat, var_lon) ** 0.5 - EP_TOL_M
+            assert low <= eph <= 2.4477 * (var_lat + var_lon) ** 0.5 + EP_TOL_M
+            compared += 1
+    assert compared > 100  # 149 GST epochs in the development set

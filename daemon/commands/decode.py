@@ -6,11 +6,16 @@ gpsd-style ``.log`` (``#`` header, then raw bytes; ``# Date:`` seeds the date), 
 own recordings (:mod:`markovgps.drivers.recording`, replayed with its receive times), or a
 plain capture of receiver bytes.
 
-The TPV reports what the receiver said: time, mode, status, lat, lon, altHAE/altMSL/geoidSep
-as given, speed, track, climb (velocity members when the receiver sent a vector). Members
-gpsd computes itself (``eph``/``epv``/``sep`` from DOP times a constant, ``ept``, magnetic
-track, a geoid model, HAE from MSL) are left out. An epoch with GST sigmas is followed by a
-GST object. With ``--counters`` the decoder's counters are written to stderr at the end.
+The TPV reports what the receiver said and what follows from it exactly: time, mode, status,
+lat, lon, altHAE/altMSL/geoidSep (the missing height from the other and the separation, as gpsd
+computes it), speed, track, the magnetic variation the receiver gave (``magvar``, and
+``magtrack`` from it), climb (velocity members when the receiver sent a vector). Where the
+receiver sent GST, ``epx``/``epy``/``epv``/``eph``/``sep`` are its figures at 95 % (1.96 sigma
+per axis, the 95 % circle and sphere of its covariance; gpsd prints DOP times a constant
+instead). Members only gpsd's own models give (ep* from DOPs, ``ept``, ``eps``/``epc``, a geoid
+or magnetic model) are left out. A GST object follows the TPV of an epoch with GST sigmas and
+a SKY object each satellite view, in gpsd's order. With ``--counters`` the decoder's counters
+are written to stderr at the end.
 """
 
 from __future__ import annotations
@@ -24,9 +29,11 @@ from typing import TextIO
 from markovgps.daemon.service import gpsd_json
 from markovgps.drivers.decoder import StreamDecoder, read_session_file
 from markovgps.drivers.epoch import Epoch
+from markovgps.drivers.sky import Sky
 
 # TPV members that gpsd derives with its own models rather than reads from the receiver.
-_DERIVED_MEMBERS = ("ept", "eph", "epv", "sep", "epx", "epy", "eps", "epd", "epc")
+_MODEL_MEMBERS = ("ept", "eps", "epd", "epc")
+_DOP_MEMBERS = ("eph", "epv", "sep", "epx", "epy")  # from the receiver's GST, else left out
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,16 +50,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def tpv_as_received(epoch: Epoch) -> dict[str, object]:
-    """gpsd's TPV for ``epoch`` without the members gpsd derives itself."""
-    tpv = gpsd_json.tpv_object(epoch)
-    for name in _DERIVED_MEMBERS:
+    """gpsd's TPV for ``epoch`` without the members only gpsd's models give (module docstring)."""
+    sigmas = epoch.sigmas
+    uncertainty = None if sigmas is None else gpsd_json.uncertainty_from_sigmas(sigmas)
+    tpv = gpsd_json.tpv_object(epoch, uncertainty=uncertainty)
+    for name in _MODEL_MEMBERS if uncertainty is not None else _MODEL_MEMBERS + _DOP_MEMBERS:
         tpv.pop(name, None)
-    if "lat" in tpv:
-        tpv["altHAE"] = epoch.alt_hae_m
-        tpv["altMSL"] = epoch.alt_msl_m
-        tpv["alt"] = epoch.alt_msl_m if epoch.alt_msl_m is not None else epoch.alt_hae_m
-        if "geoidSep" in tpv or epoch.geoid_sep_m is not None:
-            tpv["geoidSep"] = epoch.geoid_sep_m
+    if "lat" in tpv and "geoidSep" not in tpv and epoch.geoid_sep_m is not None:
+        tpv["geoidSep"] = epoch.geoid_sep_m  # a 2-D fix's separation, as the receiver sent it
     return tpv
 
 
@@ -78,6 +83,10 @@ def run(args: argparse.Namespace) -> int:
 def _write(reports: list[object], out: TextIO) -> None:
     write = out.write
     for report in reports:
+        if isinstance(report, Sky):
+            sky = gpsd_json.sky_object(report)
+            if sky is not None:
+                write(gpsd_json.dumps(sky) + "\n")
         if not isinstance(report, Epoch):
             continue
         write(gpsd_json.dumps(tpv_as_received(report)) + "\n")

@@ -418,7 +418,9 @@ def tpv_object(
         alt=alt_msl if alt_msl is not None else alt_hae,
     )
     tpv.update(_error_members(epoch, uncertainty, fix_status, is_3d))
-    tpv.update(track=track, speed=speed)
+    magvar = epoch.magvar_deg
+    magtrack = None if magvar is None or track is None else (track + magvar) % 360.0  # as gpsd
+    tpv.update(track=track, magtrack=magtrack, magvar=magvar, speed=speed)
     if is_3d:
         tpv["climb"] = climb
         if vel is not None:
@@ -482,6 +484,30 @@ def gst_object(
     if all(_is_absent(gst[k]) for k in _GST_ORDER[3:10]):
         return None
     return gst
+
+
+def uncertainty_from_sigmas(sigmas: ReceiverSigmas) -> FixUncertainty | None:
+    """The receiver's GST as a :class:`FixUncertainty`: east = ``lon``, north = ``lat``,
+    up = ``alt`` (1-sigma, m); None without both horizontal sigmas.
+
+    The east-north covariance comes from the error ellipse when it is given: with the major
+    axis at ``orient`` (theta, from north towards east), ``cov_en = (major^2 - minor^2)
+    sin(theta) cos(theta)``, bounded by ``sigma_e sigma_n`` so that the 2x2 stays positive
+    semi-definite when the receiver's figures disagree.
+    """
+    sigma_e_m, sigma_n_m = sigmas.lon_m, sigmas.lat_m
+    if sigma_e_m is None or sigma_n_m is None:
+        return None
+    cov_en_m2 = 0.0
+    major_m, minor_m, orient_deg = sigmas.major_m, sigmas.minor_m, sigmas.orient_deg
+    if major_m is not None and minor_m is not None and orient_deg is not None:
+        theta = math.radians(orient_deg)
+        cov = (major_m**2 - minor_m**2) * math.sin(theta) * math.cos(theta)
+        bound = sigma_e_m * sigma_n_m
+        cov_en_m2 = min(max(cov, -bound), bound)
+    return FixUncertainty(
+        sigma_e_m=sigma_e_m, sigma_n_m=sigma_n_m, sigma_u_m=sigmas.alt_m, cov_en_m2=cov_en_m2
+    )
 
 
 def gst_from_uncertainty(

@@ -33,6 +33,7 @@ from typing import BinaryIO
 
 from markovgps.core.errors import DeviceError, EndOfSourceError, ProtocolError
 
+from ..gpsd_log import parse_log_date
 from ..recording import RecordingHeader, RecordingReader, looks_like_recording
 from .base import PTY_LINE, ByteSource, Chunk, Clock, MonotonicClock
 from .uri import LineSettings, ReplaySettings
@@ -87,12 +88,7 @@ class ReplaySource(ByteSource):
     def date_hint(self) -> dt.date | None:
         """The ``# Date:`` header as a date (known after :meth:`open`), for the decoder."""
         text = self.date_text
-        if text is None:
-            return None
-        try:
-            return dt.date.fromisoformat(text.strip()[:10])
-        except ValueError:
-            return None
+        return None if text is None else parse_log_date(text)
 
     def open(self) -> None:
         path = Path(self._settings.path)
@@ -249,11 +245,10 @@ def _delay_cookie(value: str | None) -> tuple[bytes, float] | None:
 
 def _day_start_s(date_text: str | None) -> float:
     if date_text:
-        try:
-            day = dt.date.fromisoformat(date_text.strip()[:10])
+        day = parse_log_date(date_text)
+        if day is not None:
             return dt.datetime(day.year, day.month, day.day, tzinfo=dt.UTC).timestamp()
-        except ValueError:
-            log.warning("ignoring unparsable # Date: %r", date_text)
+        log.warning("ignoring unparsable # Date: %r", date_text)
     return 0.0
 
 
