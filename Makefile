@@ -15,6 +15,9 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test,plots]'
+	@# asyncio-gpsd-client pins pydantic < 2, gpsd-client-async needs 2: the tests run the
+	@# former's models through pydantic 2's own v1 API, so it goes in without its pins
+	$(BIN)/python -m pip install --quiet --no-deps 'asyncio-gpsd-client==0.2.2'
 	touch $@
 
 # mypy cannot see through setuptools' editable import hook, so it checks the

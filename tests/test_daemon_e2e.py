@@ -19,6 +19,7 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from types import ModuleType
 
 from conftest import free_port, require, require_program
 
@@ -318,4 +319,83 @@ def test_real_gpsd_clients_get_the_daemons_smoothed_fixes(
                 return fixes
 
         assert len(asyncio.run(asyncio.wait_for(read(), 30.0))) == 3
+        _stop(proc)
+
+
+def _import_asyncio_gpsd_client() -> tuple[ModuleType, ModuleType]:
+    """asyncio-gpsd-client 0.2.2 and its schemas, its pydantic-1 models run by pydantic 2's
+    own v1 implementation (``pydantic.v1``): the package pins pydantic < 2 while
+    gpsd-client-async needs 2, so it is installed without its dependencies (Makefile)."""
+    from test_daemon_server_clients import _import
+
+    v1 = _import("pydantic.v1")
+    saved = sys.modules.get("pydantic")
+    sys.modules["pydantic"] = v1
+    try:
+        client = _import("asyncio_gpsd_client")
+        schemas = _import("asyncio_gpsd_client.schemas")
+    finally:
+        if saved is not None:
+            sys.modules["pydantic"] = saved
+    return client, schemas
+
+
+def test_strict_and_polling_clients_get_the_daemons_fixes(
+    tmp_path: Path, gpsd_testdata: Path
+) -> None:
+    """asyncio-gpsd-client validates every object against pydantic models of gpsd's schema
+    (every DEVICE member, every TPV member of a 3-D fix: magvar, eps, epc, sep, ...);
+    gps3 sends its WATCH without a terminator; gpsd-py3 polls with ?POLL."""
+    import asyncio
+
+    from test_daemon_server_clients import _import
+
+    agpsd, schemas = _import_asyncio_gpsd_client()
+    gps3 = _import("gps3.gps3")
+    gpsd_py3 = _import("gpsd")
+    port = free_port()
+    with daemon(_config(tmp_path, port, "sim:?seed=7&speed=10")) as proc:
+        Client(port).until(lambda o: len(_tpvs(o)) >= 1, timeout_s=30.0)
+
+        async def strict() -> list[tuple[int, float, float]]:
+            watch = schemas.Watch(markovgps=False)  # no MARKOVGPS, no GST of the filter's
+            async with agpsd.GpsdClient("127.0.0.1", port, watch_config=watch) as client:
+                assert client.devices.devices[0].bps == 4800  # gpsfake's pty, as gpsd
+                fixes = []
+                async for tpv in client:
+                    fixes.append((int(tpv.mode), tpv.lat, tpv.lon))
+                    if len(fixes) == 3:
+                        return fixes
+            return []
+
+        fixes = asyncio.run(asyncio.wait_for(strict(), 30.0))
+        assert [mode for mode, _, _ in fixes] == [3, 3, 3]
+
+        sock, stream = gps3.GPSDSocket(), gps3.DataStream()
+        sock.connect(host="127.0.0.1", port=port)
+        sock.watch()
+        modes = []
+        deadline = time.monotonic() + 30.0
+        while len(modes) < 3 and time.monotonic() < deadline:
+            line = sock.next(timeout=1.0)
+            if line and line.startswith('{"class":"TPV"'):
+                stream.unpack(line)
+                modes.append(stream.TPV["mode"])
+        sock.close()
+        assert modes == [3, 3, 3]
+
+        _stop(proc)
+
+    # gpsd-py3 reads the last SKY of the POLL, so it needs a receiver with satellites (GSV)
+    log = gpsd_testdata / "nmea" / "bu353s4.log"
+    with daemon(_config(tmp_path, port, f"replay:{log}?speed=20&loop=forever")) as proc:
+        Client(port).until(lambda o: any(x.get("class") == "SKY" for x in o), timeout_s=30.0)
+        gpsd_py3.connect(host="127.0.0.1", port=port)
+        try:
+            packet = gpsd_py3.get_current()
+        finally:
+            gpsd_py3.gpsd_socket.close()
+        assert packet.mode >= 2 and packet.error["x"] > 0  # epx from the filter
+        assert packet.sats > 0
+        assert gpsd_py3.device()["speed"] == 4800
         _stop(proc)

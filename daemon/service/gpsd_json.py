@@ -18,7 +18,9 @@ For the filter's smoothed fix the caller passes a :class:`FixUncertainty` (1-sig
 the east/north covariance). Then, all at 95 % confidence: ``epx = 1.96 sigma_e``,
 ``epy = 1.96 sigma_n``, ``epv = 1.96 sigma_u``, ``eph`` is the radius of the circle that holds
 95 % of the horizontal bivariate normal and ``sep`` the radius of the 95 % sphere
-(:mod:`markovgps.core.confidence`; up is taken as uncorrelated with east/north).
+(:mod:`markovgps.core.confidence`; up is taken as uncorrelated with east/north). With the
+filter's velocity covariance, ``eps`` is the radius of the 95 % circle of the horizontal
+velocity error (which bounds the speed error) and ``epc = 1.96 sigma_vu``.
 :func:`gst_from_uncertainty` gives the same covariance as a GST object (1-sigma values).
 
 The MARKOVGPS extension class
@@ -67,6 +69,7 @@ from importlib import metadata
 from typing import cast
 
 from markovgps.core.confidence import circle_radius_m, principal_variances_en, sphere_radius_m
+from markovgps.core.dop import geometry_dops
 from markovgps.drivers.epoch import Dops, Epoch, FixMode, FixStatus, ReceiverSigmas
 from markovgps.drivers.sky import Satellite, Sky
 
@@ -311,12 +314,16 @@ class FixUncertainty:
     """The filter's 1-sigma position uncertainty (m) in local east/north/up.
 
     ``cov_en_m2`` is the east-north covariance (m^2); up is treated as uncorrelated.
+    ``sigma_vel_enu_mps`` (when the filter estimates velocity) is the 1-sigma of its east,
+    north and up velocity (m/s), ``cov_vel_en_m2ps2`` the east-north velocity covariance.
     """
 
     sigma_e_m: float
     sigma_n_m: float
     sigma_u_m: float | None = None
     cov_en_m2: float = 0.0
+    sigma_vel_enu_mps: tuple[float, float, float | None] | None = None
+    cov_vel_en_m2ps2: float = 0.0
 
     def horizontal_principal_variances_m2(self) -> tuple[float, float]:
         """(major, minor) eigenvalues of the east/north covariance, m^2."""
@@ -356,6 +363,7 @@ def tpv_object(
     status: FixStatus | None = None,
     leap_s: int | None = None,
     ept_s: float | None = None,
+    magvar_deg: float | None = None,
 ) -> dict[str, object]:
     """A gpsd TPV for ``epoch``.
 
@@ -375,6 +383,9 @@ def tpv_object(
         GPS-UTC leap seconds when known to be valid.
     ept_s
         Time error estimate (s); gpsd's 0.005 s when ``None`` and a time is present.
+    magvar_deg
+        Magnetic variation (deg, + east) for a receiver that gave none (gpsd's model,
+        :mod:`.magnetic`); the receiver's own ``epoch.magvar_deg`` goes first.
     """
     mode = int(epoch.mode)
     fix_status = int(epoch.status if status is None else status)
@@ -418,7 +429,7 @@ def tpv_object(
         alt=alt_msl if alt_msl is not None else alt_hae,
     )
     tpv.update(_error_members(epoch, uncertainty, fix_status, is_3d))
-    magvar = epoch.magvar_deg
+    magvar = epoch.magvar_deg if epoch.magvar_deg is not None else magvar_deg
     magtrack = None if magvar is None or track is None else (track + magvar) % 360.0  # as gpsd
     tpv.update(track=track, magtrack=magtrack, magvar=magvar, speed=speed)
     if is_3d:
@@ -443,6 +454,12 @@ def _error_members(
             "eph": circle_radius_m(var_major, var_minor),
             "sep": None if sigma_u is None else sphere_radius_m((var_major, var_minor, sigma_u**2)),
         }
+        vel = uncertainty.sigma_vel_enu_mps
+        if vel is not None:
+            major, minor = principal_variances_en(vel[0] ** 2, vel[1] ** 2,
+                                                  uncertainty.cov_vel_en_m2ps2)  # fmt: skip
+            members["eps"] = circle_radius_m(major, minor)
+            members["epc"] = Z95_1D * vel[2] if is_3d and vel[2] is not None else None
         return members
     dops = epoch.dops or Dops()
     _, uere_v, uere_p = _UERE_DGPS if fix_status == FixStatus.DGPS else _UERE_AUTONOMOUS
@@ -588,9 +605,25 @@ def sky_object(sky: Sky) -> dict[str, object] | None:
         "device": sky.device or None,
         "time": _time_member(sky.time_s),
     }
-    dops = sky.dops
-    if dops is not None:
-        obj.update(gdop=dops.gdop, hdop=dops.hdop, pdop=dops.pdop, tdop=dops.tdop, vdop=dops.vdop)
+    dops = sky.dops or Dops()
+    geometry = geometry_dops([
+        (s.azimuth_deg, s.elevation_deg)
+        for s in sky.satellites
+        if s.used and s.azimuth_deg is not None and s.elevation_deg is not None
+        and 0.0 <= s.elevation_deg <= 90.0
+    ])  # fmt: skip
+    if geometry is not None:  # gpsd fills the DOPs the receiver did not give from the geometry
+        obj.update(xdop=geometry.xdop, ydop=geometry.ydop)
+        dops = Dops(
+            hdop=geometry.hdop if dops.hdop is None else dops.hdop,
+            vdop=geometry.vdop if dops.vdop is None else dops.vdop,
+            pdop=geometry.pdop if dops.pdop is None else dops.pdop,
+            tdop=geometry.tdop if dops.tdop is None else dops.tdop,
+            gdop=geometry.gdop if dops.gdop is None else dops.gdop,
+        )
+    members = {"gdop": dops.gdop, "hdop": dops.hdop, "pdop": dops.pdop, "tdop": dops.tdop,
+               "vdop": dops.vdop}  # fmt: skip
+    obj.update({name: value for name, value in members.items() if value is not None})
     if sky.satellites:
         obj["nSat"] = len(sky.satellites)
         obj["uSat"] = sum(1 for s in sky.satellites if s.used)

@@ -42,6 +42,7 @@ from typing import Any
 from markovgps.core.adaptive import LearnedModel
 from markovgps.core.errors import DeviceError, EndOfSourceError, MarkovGpsError
 from markovgps.daemon.service import gpsd_json
+from markovgps.daemon.service.magnetic import declination_deg
 from markovgps.daemon.service.nmea_fix import fix_sentences
 from markovgps.daemon.service.server import GpsdServer
 from markovgps.daemon.tracking.fix_filter import FixFilter, SmoothedFix
@@ -300,9 +301,17 @@ class Pipeline:
         status = None if self.source.live else FixStatus.SIMULATED
         fix = smoothed.epoch
         server = self.server
+        magvar = None
+        if fix.magvar_deg is None and fix.has_position and fix.time_s is not None:
+            assert fix.lat_deg is not None and fix.lon_deg is not None
+            magvar = declination_deg(fix.lat_deg, fix.lon_deg, fix.time_s)  # as gpsd does
         server.publish_tpv(
             gpsd_json.tpv_object(
-                fix, device=self.path, uncertainty=smoothed.uncertainty, status=status
+                fix,
+                device=self.path,
+                uncertainty=smoothed.uncertainty,
+                status=status,
+                magvar_deg=magvar,
             )
         )
         if smoothed.uncertainty is not None:

@@ -414,6 +414,12 @@ class FixFilter:
             sigma_n_m=math.sqrt(var_n),
             sigma_u_m=math.sqrt(var_u) if vertical else None,
             cov_en_m2=P.item(0, n),
+            sigma_vel_enu_mps=(
+                math.sqrt(P.item(1, 1)),
+                math.sqrt(P.item(n + 1, n + 1)),
+                math.sqrt(P.item(2 * n + 1, 2 * n + 1)) if vertical else None,
+            ),
+            cov_vel_en_m2ps2=P.item(1, n + 1),
         )
         innov = step.innovation.tolist()
         report = FilterReport(
