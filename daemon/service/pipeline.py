@@ -42,6 +42,7 @@ from typing import Any
 from markovgps.core.adaptive import LearnedModel
 from markovgps.core.errors import DeviceError, EndOfSourceError, MarkovGpsError
 from markovgps.daemon.service import gpsd_json
+from markovgps.daemon.service.magnetic import declination_deg
 from markovgps.daemon.service.nmea_fix import fix_sentences
 from markovgps.daemon.service.server import GpsdServer
 from markovgps.daemon.tracking.fix import SmoothedFix
@@ -131,6 +132,9 @@ class Pipeline:
         self._loop_error: MarkovGpsError | None = None  # what ended the loop's reading
         self._silent = False
         self._active = False
+        self._activated_s: float | None = None
+        self._announced_driver = ""
+        self._announced_protocol = ""
 
     @property
     def fix_filter(self) -> FixFilter:
@@ -281,6 +285,10 @@ class Pipeline:
             log.warning("%s: item skipped: %s", self.path, exc)
 
     def _on_frame(self, frame: Frame) -> None:
+        if self._active and frame.protocol != self._announced_protocol:
+            self._announced_protocol = frame.protocol
+            if self._driver_name() != self._announced_driver:
+                self._announce(active=True)  # gpsd: a DEVICE when the driver is identified
         if frame.protocol is Protocol.NMEA:
             self.server.publish_nmea(frame.raw, device=self.path)
         elif frame.protocol in _BINARY:
@@ -306,9 +314,17 @@ class Pipeline:
         status = None if self.source.live else FixStatus.SIMULATED
         fix = smoothed.epoch
         server = self.server
+        magvar = None
+        if fix.magvar_deg is None and fix.has_position and fix.time_s is not None:
+            assert fix.lat_deg is not None and fix.lon_deg is not None
+            magvar = declination_deg(fix.lat_deg, fix.lon_deg, fix.time_s)  # as gpsd does
         server.publish_tpv(
             gpsd_json.tpv_object(
-                fix, device=self.path, uncertainty=smoothed.uncertainty, status=status
+                fix,
+                device=self.path,
+                uncertainty=smoothed.uncertainty,
+                status=status,
+                magvar_deg=magvar,
             )
         )
         if smoothed.uncertainty is not None:
@@ -345,11 +361,22 @@ class Pipeline:
         self._active = active
         if not active:
             self.counters.source_losses += 1
+        self._activated_s = time.time() if active else None
+        self._announce(active)
+
+    def _announce(self, active: bool) -> None:
+        """The DEVICE object for the source as it is now, to the server."""
+        driver = self._announced_driver = self._driver_name()
+        line = self.source.serial_line
         dev = gpsd_json.device_object(
             self.path,
-            driver=self._driver_name(),
-            activated_s=time.time() if active else None,
+            driver=driver,
+            activated_s=self._activated_s,
             deactivated=not active,
+            native=0 if driver in ("NMEA0183", "gpsd") else 1,  # gpsd: 0 NMEA, 1 binary
+            bps=line.baud if line is not None else None,
+            parity=line.parity if line is not None else None,
+            stopbits=int(line.stopbits) if line is not None else None,
             cycle_s=1.0,
         )
         self.server.device_changed(dev, activated=active)
