@@ -41,3 +41,8 @@ class DeviceLostError(DeviceError):
 
 class EndOfSourceError(MarkovGpsError, EOFError):
     """A finite source (a replay) has delivered its last chunk; reopening will not help."""
+
+
+class PositioningError(MarkovGpsError):
+    """No position can be computed from the measurements given (too few usable satellites,
+    no ephemeris, no GPS week, a diverging or failed solution); the message says which."""

@@ -407,6 +407,7 @@ class FixFilter:
             epoch.sigmas,
             epoch.discards,
             epoch.protocol,
+            None,  # position_cov_enu_m2: the computed fix's, not the smoothed one's
         )
         var_e, var_n, var_u = P.item(0, 0), P.item(n, n), P.item(2 * n, 2 * n)
         unc = FixUncertainty(

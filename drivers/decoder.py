@@ -7,7 +7,9 @@ reports out. One instance per device; it is incremental and never raises on bad 
   and :class:`.sky.Sky`
 * TSIP v0/v1 packets -> :class:`.tsip.TsipDecoder` -> Epoch and Sky
 * Trimble Data Collector packets -> :class:`.dcol.DcolDecoder` -> Epoch and DCOL/GSOF
-  records (raw measurements, ephemerides)
+  records (raw measurements, ephemerides); measurement epochs -> :mod:`.positioning` ->
+  a computed Epoch and Sky after the record (``spp``: ``"auto"``, the default, while the
+  stream has sent no position record of its own; ``"on"`` always; ``"off"`` never)
 * ``# Date: yyyy-mm-dd`` comment lines set the date hint (century of two-digit years,
   GPS week rollover), as gpsd does for its regression logs; other comments are ignored.
 * DCOL link bytes (ACK/NAK/ENQ) between packets -> :class:`LinkEvent` (for the DCOL
@@ -32,10 +34,11 @@ from markovgps.core.errors import ProtocolError
 
 from .assembler import NmeaAssembler, cycle_key
 from .dcol import DcolDecoder
-from .epoch import Discards
+from .epoch import Discards, Epoch
 from .framing import Frame, Framer
 from .gpsd_log import parse_date_comment, parse_gpsd_log
 from .nmea import parse_sentence, sentence_address
+from .positioning import Positioner
 from .recording import looks_like_recording, read_recording
 from .tsip import TsipDecoder
 
@@ -44,6 +47,7 @@ log = logging.getLogger(__name__)
 MAX_CACHED_KEYS = 256
 
 
+SPP_MODES = ("auto", "on", "off")
 LINK_NAMES = {0x05: "ENQ", 0x06: "ACK", 0x15: "NAK"}
 
 
@@ -72,8 +76,13 @@ class DecoderCounters:
 class StreamDecoder:
     """Bytes of one receiver in, :class:`.epoch.Epoch` / :class:`.sky.Sky` / records out."""
 
-    def __init__(self, device: str, date_hint: date | None = None) -> None:
+    def __init__(self, device: str, date_hint: date | None = None, *, spp: str = "auto") -> None:
+        if spp not in SPP_MODES:
+            raise ValueError(f"spp must be one of {', '.join(SPP_MODES)}, got {spp!r}")
         self.device = device
+        self.spp = spp
+        self.positioner = Positioner(device, protocol="rt17-spp", date_hint=date_hint)
+        self._dcol_has_positions = False
         self.date_hint = date_hint
         self.framer = Framer()
         self.nmea = NmeaAssembler(device, date_hint)
@@ -103,6 +112,7 @@ class StreamDecoder:
     def set_date_hint(self, hint: date) -> None:
         """The day the session was recorded (a log's ``# Date:``): century and week rollover."""
         self.date_hint = hint
+        self.positioner.date_hint = hint
         self.nmea.set_date_hint(hint)
         self.tsip.set_date_hint(hint)
 
@@ -167,9 +177,8 @@ class StreamDecoder:
             elif protocol == "dcol":
                 payload = frame.payload
                 try:
-                    reports.extend(
-                        self.dcol.feed(payload[0], payload[1], payload[3:], frame.rx_time_s)
-                    )
+                    decoded = self.dcol.feed(payload[0], payload[1], payload[3:], frame.rx_time_s)
+                    reports.extend(decoded if self.spp == "off" else self._positions(decoded))
                 except (ProtocolError, ValueError, IndexError, struct.error) as exc:
                     self._unparsed += 1
                     log.warning("%s: DCOL packet 0x%02X skipped: %s", self.device, payload[1], exc)
@@ -182,6 +191,19 @@ class StreamDecoder:
                 kind = LINK_NAMES[frame.raw[0]]
                 reports.append(LinkEvent(self.device, kind, frame.rx_time_s))
         return reports
+
+    def _positions(self, decoded: list[object]) -> list[object]:
+        """``decoded`` with a computed Epoch and Sky after each solved measurement epoch."""
+        out: list[object] = []
+        for report in decoded:
+            out.append(report)
+            if isinstance(report, Epoch) and report.has_position:
+                self._dcol_has_positions = True
+                continue
+            fix = self.positioner.feed(report)
+            if fix is not None and (self.spp == "on" or not self._dcol_has_positions):
+                out.extend((fix.epoch, fix.sky))
+        return out
 
 
 def read_session_file(

@@ -83,6 +83,13 @@ class Epoch:
     ``vel_enu_mps`` is (east, north, up) when the receiver reports velocity as a
     vector; ``speed_mps``/``track_deg``/``climb_mps`` are what it reported as
     ground speed, course over ground (true) and vertical speed.
+
+    ``position_cov_enu_m2`` is the 3x3 covariance (m^2) of the position in local east,
+    north, up, nested row by row (``cov[0][1]`` is east-north), when the position was
+    computed here from the measurements (single-point positioning: the weighted least
+    squares' covariance); ``None`` for a receiver's own fix. The filter may take its R
+    from it. Fields are appended at the end: ``daemon/fix_filter.py`` builds epochs
+    positionally.
     """
 
     device: str
@@ -102,7 +109,11 @@ class Epoch:
     dops: Dops | None = None
     sigmas: ReceiverSigmas | None = None
     discards: Discards = Discards()
-    protocol: str = ""  # "nmea", "tsip", "tsip1", "dcol", "gsof", "gpsd", "sim"
+    protocol: str = ""  # "nmea", "tsip", "tsip1", "dcol", "gsof", "gpsd", "sim", "rt17-spp"
+    position_cov_enu_m2: (
+        tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+        | None
+    ) = None
 
     @property
     def has_position(self) -> bool:
