@@ -10,7 +10,10 @@ Field conventions (RINEX gives angles in radians and times in seconds already):
 
 * ``toc_s`` is the seconds of week of the record's epoch (the clock reference time),
   ``toe_s`` and ``tow_s`` (transmission time of message) are rounded to whole seconds, as
-  the type holds them; ``week`` is RINEX's continuous GPS week that goes with toe.
+  the type holds them. RINEX's week goes with t_oe and its transmission time counts from
+  that week's start (negative when sent the week before); the type's ``week``/``tow_s``
+  are the transmission week and time of week, so a negative time moves to the week before
+  (:func:`markovgps.core.gnss.ephemeris.toe_gps_s` puts t_oe back in RINEX's week).
 * ``flags`` is rebuilt in the layout of Trimble's 0x55 word that the type decodes: bit 0 the
   L2 P data flag, bits 1-2 the codes on L2, bits 4-9 the 6-bit health (RINEX's value masked
   to 6 bits: RTKLIB writes a seventh bit, see tests/test_drivers_dcol_rtklib.py), bit 10
@@ -23,7 +26,9 @@ Field conventions (RINEX gives angles in radians and times in seconds already):
   RINEX 3's optional future leap second, its week and day into ``delta_t_lsf_s``, ``wn_lsf``,
   ``dn`` (absent: the current value, ``wn_t`` and 0). RINEX does not give ``ion_time_s``
   (0.0). Weeks are stored modulo 256, the broadcast 8-bit values the type documents.
-  ``ion_utc`` is None when the header has neither ionosphere nor UTC parameters.
+  ``ion_utc`` is None when the header lacks the ionosphere parameters (a zero Klobuchar
+  model is not "no model": it still delays every signal by 5 ns); the leap seconds are then
+  in ``NavData.leap_seconds`` alone.
 
 A record that does not parse, or is cut short by the next record, is counted
 (``NavData.malformed_records``) and skipped.
@@ -41,6 +46,7 @@ from pathlib import Path
 from markovgps.core.errors import ProtocolError
 from markovgps.core.gnss.types import GpsEphemeris, IonUtc
 
+from ..gpstime import SECONDS_PER_WEEK
 from .text import fortran_float, full_year, gps_week_tow, header_lines, open_text
 
 log = logging.getLogger(__name__)
@@ -49,6 +55,7 @@ URA_BOUNDS_M = (2.4, 3.4, 4.85, 6.85, 9.65, 13.65, 24.0, 48.0, 96.0, 192.0, 384.
                 1536.0, 3072.0, 6144.0)  # fmt: skip
 FIT_INTERVAL_NOMINAL_H = 4.0
 NUMBER_CHARS = 19
+HALF_WEEK_S = SECONDS_PER_WEEK / 2
 # lines per record after the first, by RINEX 3 system letter
 RINEX3_ORBIT_LINES = {"G": 7, "E": 7, "J": 7, "C": 7, "I": 7, "R": 3, "S": 3}
 RINEX2_ORBIT_LINES = {"N": 7, "G": 3, "H": 3}  # file type -> lines after the first
@@ -201,12 +208,13 @@ def _gps_ephemeris(lines: list[str], v3: bool) -> GpsEphemeris:
         | fit_flag << 10
         | ura << 11
     )
+    week_sent, tow_sent = _transmission_week_tow(int(week), ttm, toe)
     return GpsEphemeris(
         prn=prn,
-        week=int(week),
+        week=week_sent,
         iodc=int(iodc),
         iode=int(iode),
-        tow_s=round(ttm),
+        tow_s=tow_sent,
         toc_s=round(toc_s),
         toe_s=round(toe),
         tgd_s=tgd,
@@ -230,6 +238,17 @@ def _gps_ephemeris(lines: list[str], v3: bool) -> GpsEphemeris:
         idot_rad_per_s=idot,
         flags=flags,
     )
+
+
+def _transmission_week_tow(week: int, ttm_s: float, toe_s: float) -> tuple[int, int]:
+    """RINEX's week (the week of t_oe) and transmission time (seconds from the start of that
+    week, negative when sent in the week before) as the type holds them: the transmission
+    week and a time of week in [0, 604800). An unknown transmission time (RINEX writes
+    0.9999e9) or one more than half a week from t_oe is replaced by t_oe."""
+    if not abs(ttm_s - toe_s) <= HALF_WEEK_S:
+        ttm_s = toe_s
+    extra, tow_s = divmod(round(ttm_s), SECONDS_PER_WEEK)
+    return week + extra, tow_s
 
 
 def _read_header(lines: Iterator[tuple[str, str]], name: str) -> dict[str, list[float]]:
@@ -266,7 +285,7 @@ def _int_or_none(values: list[float] | None) -> int | None:
 
 
 def _ion_utc(header: Mapping[str, list[float]]) -> IonUtc | None:
-    if not any(key in header for key in ("alpha", "beta", "utc")):
+    if "alpha" not in header or "beta" not in header:
         return None
     alpha = header.get("alpha", [0.0] * 4)
     beta = header.get("beta", [0.0] * 4)

@@ -26,6 +26,7 @@ from markovgps.core.errors import DeviceError, ProtocolError
 GZIP_MAGIC = b"\x1f\x8b"
 COMPRESS_MAGIC = b"\x1f\x9d"  # Unix compress (.Z)
 LABEL_COLUMN = 60
+FIRST_LINE_LIMIT = 256  # characters: a binary file without line ends is not read whole
 VERSION_LABEL = "RINEX VERSION / TYPE"
 HATANAKA_LABEL = "CRINEX VERS   / TYPE"
 _GPS_EPOCH_ORDINAL = dt.date(1980, 1, 6).toordinal()
@@ -42,28 +43,38 @@ class VersionLine:
     system: str
 
 
+def _open_stream(name: str) -> TextIO:
+    """``name`` as a text stream, gunzipped when it starts with gzip's magic bytes."""
+    try:
+        raw = open(name, "rb")  # noqa: SIM115 -- handed to the caller, who closes it
+    except OSError as err:
+        raise DeviceError(f"{name}: {err.strerror or err}") from err
+    magic = raw.peek(2)[:2]
+    if magic == COMPRESS_MAGIC:
+        raw.close()
+        raise ProtocolError(f"{name}: Unix-compressed (.Z); uncompress it first")
+    stream = gzip.GzipFile(fileobj=raw) if magic == GZIP_MAGIC else raw
+    return io.TextIOWrapper(stream, encoding="latin-1", newline=None)
+
+
+def _first_line(text: TextIO, name: str) -> str:
+    try:
+        return text.readline(FIRST_LINE_LIMIT)
+    except (OSError, EOFError, gzip.BadGzipFile) as err:
+        raise ProtocolError(f"{name}: unreadable gzip data ({err})") from err
+
+
 def open_text(path: str | Path) -> tuple[TextIO, VersionLine]:
     """``path`` opened as text (gzip or plain) and its checked first line.
 
     The returned stream is positioned after the first line; the caller closes it.
     """
     name = str(path)
+    text = _open_stream(name)
     try:
-        raw = open(name, "rb")  # noqa: SIM115 -- handed to the caller, who closes it
-    except OSError as err:
-        raise DeviceError(f"{name}: {err.strerror or err}") from err
-    try:
-        magic = raw.peek(2)[:2]
-        if magic == COMPRESS_MAGIC:
-            raise ProtocolError(f"{name}: Unix-compressed (.Z); uncompress it first")
-        stream = gzip.GzipFile(fileobj=raw) if magic == GZIP_MAGIC else raw
-        text = io.TextIOWrapper(stream, encoding="latin-1", newline=None)
-        try:
-            first = text.readline()
-        except (OSError, EOFError, gzip.BadGzipFile) as err:
-            raise ProtocolError(f"{name}: unreadable gzip data ({err})") from err
+        first = _first_line(text, name)
         label = first[LABEL_COLUMN:].strip()
-        if label.startswith("CRINEX") or first[LABEL_COLUMN:].startswith(HATANAKA_LABEL):
+        if label.startswith("CRINEX"):
             raise ProtocolError(
                 f"{name}: a Hatanaka-compressed RINEX file (CRINEX, .crx/.d): not supported; "
                 "expand it first with RNXCMP's crx2rnx"
@@ -78,7 +89,7 @@ def open_text(path: str | Path) -> tuple[TextIO, VersionLine]:
             raise ProtocolError(f"{name}: RINEX version {first[:9].strip()!r} unreadable") from None
         return text, VersionLine(version, first[20:21].upper(), first[40:41].upper() or " ")
     except BaseException:
-        raw.close()
+        text.close()
         raise
 
 
@@ -112,3 +123,23 @@ def gps_week_tow(
 def full_year(two_digits: int) -> int:
     """RINEX 2's two-digit year: 80-99 are 1980-1999, 00-79 are 2000-2079."""
     return two_digits + (1900 if two_digits >= 80 else 2000)
+
+
+def is_rinex_observation(path: str | Path) -> bool:
+    """True when ``path`` starts like a RINEX observation file (plain or gzip), or like a
+    Hatanaka-compressed one (so that opening it gives the error that names it).
+
+    Cheap (the first line only) and light (no reader is imported): the replay source uses it
+    to tell a RINEX session from a byte capture.
+    """
+    try:
+        text = _open_stream(str(path))
+    except (DeviceError, ProtocolError):
+        return False
+    with text:
+        try:
+            first = _first_line(text, str(path))
+        except (ProtocolError, UnicodeDecodeError):
+            return False
+    label = first[LABEL_COLUMN:].strip()
+    return label.startswith("CRINEX") or (label == VERSION_LABEL and first[20:21] in "Oo")

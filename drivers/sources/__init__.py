@@ -65,6 +65,12 @@ def open_source(
     inner: ByteSource
     # Imported here: the package must not pull in pyusb/pyserial, nor recording.py (a cycle).
     if isinstance(s, ReplaySettings):
+        from markovgps.drivers.rinex.text import is_rinex_observation
+
+        if s.nav_path is not None or is_rinex_observation(s.path):
+            from markovgps.drivers.rinex.session import RinexSource  # only for RINEX
+
+            return RinexSource(s)
         from .replay import ReplaySource
 
         return ReplaySource(s)

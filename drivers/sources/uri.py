@@ -57,8 +57,11 @@ device           watch only this upstream device path   all devices
 connect_timeout  seconds to wait for the connection     5
 ===============  =====================================  ===========
 
-``replay:PATH`` -- a gpsd ``.log``, a plain capture or one of our recordings (detected from
-the content). A relative PATH is relative to the working directory.
+``replay:PATH`` -- a gpsd ``.log``, a plain capture, one of our recordings or a RINEX
+observation file (detected from the content; ``.gz`` RINEX too). A relative PATH is relative
+to the working directory. A RINEX file's fixes are computed from its observations and a
+navigation file: ``nav``, else the one beside it with the conventional name (see
+:mod:`markovgps.drivers.rinex.session`).
 
 ===========  ==============================================================  =======
 option       meaning                                                         default
@@ -69,6 +72,8 @@ loop         how many times to play the file: a count >= 1, or forever       1
 rate         bytes/s for files without receive times (gpsd logs, plain       480
              captures); 480 B/s is 4800 baud 8N1, NMEA-0183's line rate
 chunk        largest chunk delivered at once, bytes                          256
+nav          RINEX navigation file for a RINEX observation file (implies     beside
+             RINEX: the file is read as one)                                 it
 ===========  ==============================================================  =======
 
 ``sim:`` -- the built-in simulator (implemented by the simulation module), e.g.
@@ -148,13 +153,15 @@ class GpsdSettings:
 @dataclass(frozen=True, slots=True)
 class ReplaySettings:
     """``speed`` is a factor on real time (``math.inf``: no pacing); ``loop`` is the number of
-    plays (``None``: forever); ``rate_bytes_per_s`` paces files that carry no receive times."""
+    plays (``None``: forever); ``rate_bytes_per_s`` paces files that carry no receive times;
+    ``nav_path`` is the navigation file of a RINEX observation file."""
 
     path: str
     speed: float = 1.0
     loop: int | None = 1
     rate_bytes_per_s: float = 480.0
     chunk_bytes: int = 256
+    nav_path: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -260,6 +267,12 @@ def _choice(choices: tuple[str, ...]) -> Callable[[str], str]:
     return convert
 
 
+def _non_empty(raw: str) -> str:
+    if not raw:
+        raise ValueError(raw)
+    return raw
+
+
 def _stopbits(raw: str) -> float:
     value = float(raw)
     if value not in (1.0, 1.5, 2.0):
@@ -288,7 +301,7 @@ VALID_OPTIONS: Mapping[str, tuple[str, ...]] = {
     "usb": ("serial", *_LINE_OPTIONS, "latency_ms", "interface"),
     "tcp": ("connect_timeout",),
     "gpsd": ("device", "connect_timeout"),
-    "replay": ("speed", "loop", "rate", "chunk"),
+    "replay": ("speed", "loop", "rate", "chunk", "nav"),
     "sim": ("seed", "motion", "speed"),
 }
 
@@ -388,6 +401,7 @@ def parse(text: str) -> DeviceUri:
             loop=opts.get("loop", _loop, play_once, "a count >= 1 or forever"),
             rate_bytes_per_s=opts.get("rate", _finite_positive_float, 480.0, "bytes/s > 0"),
             chunk_bytes=opts.get("chunk", _int_in(1, 1 << 20), 256, "1..1048576"),
+            nav_path=opts.get("nav", _non_empty, None, "a navigation file path"),
         )
     else:
         if target:
