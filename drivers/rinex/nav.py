@@ -37,7 +37,6 @@ A record that does not parse, or is cut short by the next record, is counted
 from __future__ import annotations
 
 import collections
-import gzip
 import logging
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -93,7 +92,7 @@ def read_nav(path: str | Path) -> NavData:
         seen: set[GpsEphemeris] = set()
         duplicates = 0
         ephemerides: list[GpsEphemeris] = []
-        for system, lines in _records(_lines(text, name), v3, first.file_type):
+        for system, lines in _records(_lines(text), v3, first.file_type):
             if system is None:
                 malformed += 1
                 continue
@@ -122,12 +121,9 @@ def read_nav(path: str | Path) -> NavData:
     )
 
 
-def _lines(text: Iterator[str], name: str) -> Iterator[str]:
-    try:
-        for line in text:
-            yield line.rstrip("\r\n")
-    except (OSError, EOFError, gzip.BadGzipFile) as err:
-        log.warning("%s: compressed data ends early (%s)", name, err)
+def _lines(text: Iterator[str]) -> Iterator[str]:
+    for line in text:
+        yield line.rstrip("\r\n")
 
 
 def _records(

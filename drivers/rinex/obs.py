@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import gzip
 import itertools
 import logging
 from collections.abc import Iterator, Mapping
@@ -141,48 +140,32 @@ class _Epoch:
 
 
 class _Lines:
-    """The file's lines with push-back (an epoch cut short gives the lines that follow back
-    to the next one); a broken gzip stream ends it with one warning."""
+    """The file's lines with push-back: an epoch cut short gives the lines that follow it
+    back to the next one."""
 
-    def __init__(self, stream: Iterator[str], name: str) -> None:
+    def __init__(self, stream: Iterator[str]) -> None:
         self._stream = stream
-        self._name = name
         self._back: list[str] = []
-        self._ended = False
 
     def next(self) -> str | None:
         if self._back:
             return self._back.pop()
-        if self._ended:
-            return None
-        try:
-            return next(self._stream, None)
-        except (OSError, EOFError, gzip.BadGzipFile) as err:
-            self._end(err)
-            return None
+        return next(self._stream, None)
 
     def take(self, count: int) -> list[str]:
         """Up to ``count`` lines (fewer at the end of the file)."""
-        if self._back or self._ended:
-            out = []
-            for _ in range(count):
-                line = self.next()
-                if line is None:
-                    break
-                out.append(line)
-            return out
-        try:
+        if not self._back:
             return list(itertools.islice(self._stream, count))
-        except (OSError, EOFError, gzip.BadGzipFile) as err:
-            self._end(err)
-            return []
+        out = []
+        for _ in range(count):
+            line = self.next()
+            if line is None:
+                break
+            out.append(line)
+        return out
 
     def push_back(self, lines: list[str]) -> None:
         self._back.extend(reversed(lines))
-
-    def _end(self, err: BaseException) -> None:
-        self._ended = True
-        log.warning("%s: compressed data ends early (%s)", self._name, err)
 
 
 class ObsReader:
@@ -403,7 +386,7 @@ class ObsReader:
         return week, tow
 
     def _epochs(self) -> Iterator[_Epoch]:
-        lines = _Lines(iter(self._text), self.path)
+        lines = _Lines(iter(self._text))
         parse = self._epoch_v3 if self._v3 else self._epoch_v2
         while True:
             line = lines.next()

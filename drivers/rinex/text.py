@@ -16,12 +16,15 @@ from __future__ import annotations
 import datetime as dt
 import gzip
 import io
+import logging
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import BinaryIO, TextIO
 
 from markovgps.core.errors import DeviceError, ProtocolError
+
+log = logging.getLogger(__name__)
 
 GZIP_MAGIC = b"\x1f\x8b"
 COMPRESS_MAGIC = b"\x1f\x9d"  # Unix compress (.Z)
@@ -53,14 +56,47 @@ def _open_stream(name: str) -> TextIO:
     if magic == COMPRESS_MAGIC:
         raw.close()
         raise ProtocolError(f"{name}: Unix-compressed (.Z); uncompress it first")
-    stream = gzip.GzipFile(fileobj=raw) if magic == GZIP_MAGIC else raw
+    stream = _TruncatedGzipEnds(name, raw) if magic == GZIP_MAGIC else raw
     return io.TextIOWrapper(stream, encoding="latin-1", newline=None)
+
+
+class _TruncatedGzipEnds(gzip.GzipFile):
+    """gzip data whose truncated or corrupt end is an end of file (with one warning): what
+    was decompressed before it is delivered, nothing after it is invented."""
+
+    def __init__(self, name: str, raw: BinaryIO) -> None:
+        super().__init__(fileobj=raw)
+        self._display_name = name
+        self._raw = raw
+        self.ended_early = False
+
+    def read(self, size: int | None = -1) -> bytes:
+        try:
+            return super().read(size)
+        except (EOFError, gzip.BadGzipFile) as err:
+            return self._end(err)
+
+    def read1(self, size: int = -1) -> bytes:
+        try:
+            return super().read1(size)
+        except (EOFError, gzip.BadGzipFile) as err:
+            return self._end(err)
+
+    def _end(self, err: Exception) -> bytes:
+        if not self.ended_early:
+            self.ended_early = True
+            log.warning("%s: compressed data ends early (%s)", self._display_name, err)
+        return b""
+
+    def close(self) -> None:
+        super().close()
+        self._raw.close()
 
 
 def _first_line(text: TextIO, name: str) -> str:
     try:
         return text.readline(FIRST_LINE_LIMIT)
-    except (OSError, EOFError, gzip.BadGzipFile) as err:
+    except OSError as err:  # not gzip after all (a bad header)
         raise ProtocolError(f"{name}: unreadable gzip data ({err})") from err
 
 
