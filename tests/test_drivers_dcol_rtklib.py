@@ -23,7 +23,8 @@ tomojitakasu/RTKLIB ``src/rcv/rt17.c``, ``decode_type_17`` /
 * health: RTKLIB masks the ephemeris flags with ``(flags >> 4) & 127``, seven
   bits that overlap its own fit-flag bit 10. With the fit flag set RINEX shows
   health + 64. ICD-GPS-200 health is 6 bits, so our decoder (bits 4-9) is
-  right and RTKLIB's mask is a bug; pinned below;
+  right and RTKLIB's mask is a bug; our RINEX reader keeps the 6 health bits,
+  so it reads back the health we sent (checked below);
 * ION/UTC: RINEX header GPSA/GPSB (4 printed digits), GPUT A0, A1, tot and
   RTKLIB's *current* week (not WNt), LEAP SECONDS = int(delta_t_ls);
 * week: taken from a GSOF 16 record at the start of the stream. (convbin's
@@ -41,7 +42,6 @@ import subprocess
 from pathlib import Path
 
 from conftest import require_program
-from rinex3_reader import ObsFile, read_nav, read_obs
 
 from markovgps.core.gnss.types import GpsEphemeris, IonUtc
 from markovgps.drivers.dcol import DcolDecoder, split_frames
@@ -55,12 +55,30 @@ from markovgps.drivers.dcol_encode import (
     rawdata_frames,
 )
 from markovgps.drivers.gsof import GsofCurrentTime
+from markovgps.drivers.rinex.nav import read_nav
+from markovgps.drivers.rinex.obs import ObsReader, RawObsEpoch
 from markovgps.drivers.trimble_records import (
     RawMeasurementEpoch,
     SvMeasurement,
 )
 
 WEEK = 2100
+OBS_HALF_UNIT = 0.0005  # RINEX observations are printed F14.3
+NAV_REL = 5e-13  # RTKLIB prints ephemerides %19.12E: half a unit of the 12th decimal
+ION_REL = 5e-5  # GPSA/GPSB: %12.4E
+UTC_REL = 5e-10  # GPUT A0 %17.10E, A1 %16.9E
+
+
+def _printed(value: float, expected: float, rel: float) -> bool:
+    """True when ``expected`` rounds to the printed ``value`` (relative print precision)."""
+    return abs(value - expected) <= rel * abs(expected) + 1e-12 * abs(expected) + 1e-300
+
+
+def read_obs(path: Path) -> list[RawObsEpoch]:
+    with ObsReader(path) as reader:
+        return list(reader.raw_epochs())
+
+
 TOW0_MS = 93_600_000.0
 L1_VALID, L1_PHASE, L2_LOADED, L2_RANGE, L1_SLIP = 0x40, 0x10, 0x01, 0x20, 0x02
 FULL = L1_VALID | L1_PHASE | L2_LOADED | L2_RANGE
@@ -160,15 +178,17 @@ def _decoded(stream: bytes) -> list[object]:
     return out
 
 
-def _check_obs(rinex: ObsFile, decoded: list[RawMeasurementEpoch], l2_doppler: bool) -> None:
+def _check_obs(
+    rinex: list[RawObsEpoch], decoded: list[RawMeasurementEpoch], l2_doppler: bool
+) -> None:
     encoded = _epochs()
-    assert len(rinex.epochs) == len(decoded) == len(encoded)
-    for k, (rx, ours, svs) in enumerate(zip(rinex.epochs, decoded, encoded, strict=True)):
+    assert len(rinex) == len(decoded) == len(encoded)
+    for k, (rx, ours, svs) in enumerate(zip(rinex, decoded, encoded, strict=True)):
         assert (rx.gps_week, rx.tow_s) == (WEEK, (TOW0_MS + 1000.0 * k) / 1000.0)
         assert (ours.gps_week, ours.receive_tow_s) == (rx.gps_week, rx.tow_s)
-        assert set(rx.sats) == {f"G{sv.prn:02d}" for sv in svs}
+        assert set(rx.satellites) == {f"G{sv.prn:02d}" for sv in svs}
         for sv, mine in zip(svs, ours.measurements, strict=True):
-            obs = rx.sats[f"G{sv.prn:02d}"]
+            obs = rx.satellites[f"G{sv.prn:02d}"]
             assert sv.l1_pseudorange_m is not None and sv.l2_pseudorange_m is not None
             assert sv.l1_phase_cycles is not None and sv.l2_phase_cycles is not None
             assert sv.l1_doppler_hz is not None
@@ -188,7 +208,7 @@ def _check_obs(rinex: ObsFile, decoded: list[RawMeasurementEpoch], l2_doppler: b
             assert set(obs) == set(expected)
             for kind, value in expected.items():
                 assert value is not None
-                assert obs[kind].value.matches(value), (k, sv.prn, kind, obs[kind], value)
+                assert abs(obs[kind].value - value) <= OBS_HALF_UNIT, (k, sv.prn, kind, value)
             ours_values = {
                 "C1C": mine.l1_pseudorange_m,
                 "L1C": mine.l1_phase_rinex_cycles,
@@ -201,7 +221,7 @@ def _check_obs(rinex: ObsFile, decoded: list[RawMeasurementEpoch], l2_doppler: b
             }
             for kind in expected:
                 value = ours_values[kind]
-                assert value is not None and obs[kind].value.matches(value), (kind, value)
+                assert value is not None and abs(obs[kind].value - value) <= OBS_HALF_UNIT
             if k > 0:  # convbin flags every satellite's first epoch as a slip
                 assert (obs["L1C"].lli or 0) & 1 == bool(sv.flags1 & L1_SLIP)
             assert (obs["L2W"].lli or 0) & 4 == 4  # encrypted L2
@@ -210,33 +230,34 @@ def _check_obs(rinex: ObsFile, decoded: list[RawMeasurementEpoch], l2_doppler: b
 
 def _check_nav(nav_path: Path) -> None:
     nav = read_nav(nav_path)
+    read = {e.prn: e for e in nav.ephemerides}
+    assert sorted(read) == [5, 12]
     for eph in (EPH_5, EPH_12):
-        toc, v = nav.ephemerides[f"G{eph.prn:02d}"]
-        assert toc == (2020, 4, 6, 2, 0, 0)  # week 2100 + 93600 s
-        expected = [
-            eph.af0_s, eph.af1_s_per_s, eph.af2_s_per_s2,
-            eph.iode, eph.crs_m, eph.delta_n_rad_per_s, eph.m0_rad,
-            eph.cuc_rad, eph.eccentricity, eph.cus_rad, eph.sqrt_a_sqrt_m,
-            eph.toe_s, eph.cic_rad, eph.omega0_rad, eph.cis_rad,
-            eph.i0_rad, eph.crc_m, eph.omega_rad, eph.omega_dot_rad_per_s,
-            eph.idot_rad_per_s, eph.l2_codes, eph.week, eph.l2_p_data_flag,
-        ]  # fmt: skip
-        for index, value in enumerate(expected):
-            assert v[index].matches(value), (eph.prn, index, v[index], value)
-        ura_m = 2.0 ** (1 + eph.ura_index / 2)
-        assert abs(v[23].value - ura_m) < 0.06  # printed nominal URA, e.g. 11.3 for N=5
-        rtklib_health = eph.health | (eph.fit_interval_flag << 6)  # RTKLIB's 7-bit mask
-        assert v[24].value == rtklib_health
-        assert v[25].matches(eph.tgd_s) and v[26].value == eph.iodc
-        assert v[27].value == eph.tow_s
+        got = read[eph.prn]
+        assert got.toc_s == 93_600 and got.week == WEEK  # toc: week 2100 + 93600 s
+        for field in ("af0_s", "af1_s_per_s", "af2_s_per_s2", "crs_m", "delta_n_rad_per_s",
+                      "m0_rad", "cuc_rad", "eccentricity", "cus_rad", "sqrt_a_sqrt_m", "cic_rad",
+                      "omega0_rad", "cis_rad", "i0_rad", "crc_m", "omega_rad",
+                      "omega_dot_rad_per_s", "idot_rad_per_s", "tgd_s"):  # fmt: skip
+            assert _printed(getattr(got, field), getattr(eph, field), NAV_REL), (eph.prn, field)
+        assert (got.iode, got.iodc, got.toe_s, got.tow_s) == (eph.iode, eph.iodc, eph.toe_s,
+                                                              eph.tow_s)  # fmt: skip
+        assert (got.l2_codes, got.l2_p_data_flag) == (eph.l2_codes, eph.l2_p_data_flag)
+        # RINEX prints the nominal URA in metres (e.g. 11.3 for N=5): the index comes back
+        assert got.ura_index == eph.ura_index
+        # RTKLIB writes health + 64 with the fit flag set (its 7-bit mask); 6 bits come back
+        assert got.health == eph.health
         if not eph.fit_interval_flag:
-            assert v[28].value == 4.0
-    assert [p.matches(a) for p, a in zip(nav.ion["GPSA"], ION.alpha, strict=True)] == [True] * 4
-    assert [p.matches(b) for p, b in zip(nav.ion["GPSB"], ION.beta, strict=True)] == [True] * 4
-    a0, a1, tot, week = nav.time_corr["GPUT"]
-    assert a0.matches(ION.a0_s) and a1.matches(ION.a1_s_per_s)
-    assert (tot, week) == (int(ION.tot_s), WEEK)
-    assert nav.leap_s == int(ION.delta_t_ls_s)
+            assert got.fit_interval_flag == 0
+    ion = nav.ion_utc
+    assert ion is not None
+    assert all(_printed(p, a, ION_REL) for p, a in zip(ion.alpha, ION.alpha, strict=True))
+    assert all(_printed(p, b, ION_REL) for p, b in zip(ion.beta, ION.beta, strict=True))
+    assert _printed(ion.a0_s, ION.a0_s, UTC_REL) and _printed(
+        ion.a1_s_per_s, ION.a1_s_per_s, UTC_REL
+    )
+    assert (ion.tot_s, ion.wn_t) == (ION.tot_s, WEEK % 256)  # RTKLIB's current week, as 8 bits
+    assert nav.leap_seconds == int(ION.delta_t_ls_s)
 
 
 def test_concise_stream_matches_convbin(tmp_path: Path) -> None:
@@ -270,7 +291,7 @@ def test_squared_l2_is_dropped_by_rtklib_and_kept_by_us(tmp_path: Path) -> None:
     stream += b"".join(rawdata_frames(0, encode_record17(TOW0_MS, 0.0, svs), reply=0, rif=1))
     obs, _nav = _convbin(tmp_path, stream)
     rinex = read_obs(obs)
-    assert set(rinex.epochs[0].sats["G07"]) == {"C1C", "L1C", "D1C", "S1C"}
+    assert set(rinex[0].satellites["G07"]) == {"C1C", "L1C", "D1C", "S1C"}
     (epoch,) = [x for x in _decoded(stream) if isinstance(x, RawMeasurementEpoch)]
     mine = epoch.measurements[0]
     assert mine.l2_squared and mine.l2_pseudorange_m is None
