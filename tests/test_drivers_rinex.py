@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import _testdata_root, require, require_program
+from conftest import StepClock, _testdata_root, require, require_program
 
 from markovgps.core.errors import DeviceError, EndOfSourceError, ProtocolError, UriError
 from markovgps.drivers.rinex.nav import read_nav
@@ -28,6 +28,7 @@ from markovgps.drivers.rinex.obs import ObsReader, RawObsEpoch
 from markovgps.drivers.rinex.session import RinexSource, find_nav_file, open_rinex_session
 from markovgps.drivers.sources import open_source, parse
 from markovgps.drivers.sources.replay import ReplaySource
+from markovgps.drivers.sources.uri import ReplaySettings
 
 OBS_HALF_UNIT = 0.0005 + 1e-9  # F14.3 printed values, plus float slack
 NAV_REL = 5e-12  # 12 digits after the point of a D19.12 mantissa (RTKLIB prints .dddd or d.ddd)
@@ -445,6 +446,22 @@ def test_replay_uri_gives_rinex_epochs() -> None:
                       ReplaySource)  # fmt: skip
     with pytest.raises(UriError, match="nav"):
         parse(f"replay:{obs}?nav=")
+
+
+def test_replay_is_paced_by_the_epoch_times() -> None:
+    obs = real_file("geonet-rinex", "07590920.05o")
+    clock = StepClock()
+    source = RinexSource(ReplaySettings(str(obs), speed=10.0), clock=clock)
+    source.open()
+    times = []
+    for _ in range(5):
+        epoch = source.read(60.0)
+        assert epoch is not None and epoch.time_s is not None
+        times.append(epoch.time_s)
+    source.close()
+    gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
+    assert [round(w, 3) for w in clock.waits] == [round(g / 10.0, 3) for g in gaps]  # 30 s / 10
+    assert all(abs(g - 30.0) < 0.01 for g in gaps)
 
 
 def test_reader_is_imported_only_for_rinex_sessions(tmp_path: Path) -> None:

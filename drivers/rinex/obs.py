@@ -287,34 +287,24 @@ class ObsReader:
     # -- header ------------------------------------------------------------------------------
 
     def _read_header(self, version: float, system: str) -> ObsHeader:
-        fields: dict[str, object] = {}
+        blank = ObsHeader(version, system, "", "", None, {}, None, None, "", None)
         types: dict[str, list[str]] = {}
-        self._apply_header(header_lines(self._text), fields, types)
+        header = self._apply_header(header_lines(self._text), blank, types)
         if not types:
             raise ProtocolError(f"{self.path}: the header lists no observation types")
-        first = fields.get("first_obs")
-        time_system = str(fields.get("time_system") or _DEFAULT_TIME_SYSTEM.get(system, "GPS"))
-        return ObsHeader(
-            version=version,
-            system=system,
-            marker_name=str(fields.get("marker_name", "")),
-            receiver_type=str(fields.get("receiver_type", "")),
-            approx_position_ecef_m=fields.get("approx"),  # type: ignore[arg-type]
+        return dataclasses.replace(
+            header,
             obs_types={k: tuple(v) for k, v in types.items()},
-            interval_s=fields.get("interval_s"),  # type: ignore[arg-type]
-            first_obs=first,  # type: ignore[arg-type]
-            time_system=time_system,
-            leap_seconds=fields.get("leap_seconds"),  # type: ignore[arg-type]
+            time_system=header.time_system or _DEFAULT_TIME_SYSTEM.get(system, "GPS"),
         )
 
     def _apply_header(
-        self,
-        lines: Iterator[tuple[str, str]],
-        fields: dict[str, object],
-        types: dict[str, list[str]],
-    ) -> None:
-        """Header records into ``fields`` and ``types`` (also for in-file header events)."""
+        self, lines: Iterator[tuple[str, str]], header: ObsHeader, types: dict[str, list[str]]
+    ) -> ObsHeader:
+        """``header`` with the records of ``lines``; observation types go to ``types`` (also
+        for header records inside the file, event flags 3 and 4)."""
         current = ""  # the system of a RINEX 3 SYS / # / OBS TYPES continuation line
+        replace = dataclasses.replace
         for content, label in lines:
             try:
                 if label == "SYS / # / OBS TYPES":
@@ -334,26 +324,24 @@ class ObsReader:
                     for sys in RINEX2_SYSTEMS:
                         types[sys] += content[6:].split()
                 elif label == "APPROX POSITION XYZ":
-                    fields["approx"] = (
-                        float(content[0:14]), float(content[14:28]), float(content[28:42])
-                    )  # fmt: skip
+                    xyz = (float(content[0:14]), float(content[14:28]), float(content[28:42]))
+                    header = replace(header, approx_position_ecef_m=xyz)
                 elif label == "INTERVAL":
-                    fields["interval_s"] = float(content[:10])
+                    header = replace(header, interval_s=float(content[:10]))
                 elif label == "TIME OF FIRST OBS":
-                    fields["first_obs"] = (
-                        int(content[0:6]), int(content[6:12]), int(content[12:18]),
-                        int(content[18:24]), int(content[24:30]), float(content[30:43]),
-                    )  # fmt: skip
-                    fields["time_system"] = content[48:51].strip()
+                    y, mo, d, h, mi = (int(content[k : k + 6]) for k in range(0, 30, 6))
+                    first = (y, mo, d, h, mi, float(content[30:43]))
+                    header = replace(header, first_obs=first, time_system=content[48:51].strip())
                 elif label == "LEAP SECONDS":
-                    fields["leap_seconds"] = int(content[:6])
+                    header = replace(header, leap_seconds=int(content[:6]))
                 elif label == "MARKER NAME":
-                    fields["marker_name"] = content.strip()
+                    header = replace(header, marker_name=content.strip())
                 elif label == "REC # / TYPE / VERS":
-                    fields["receiver_type"] = content[20:40].strip()
+                    header = replace(header, receiver_type=content[20:40].strip())
             except (ValueError, IndexError):
                 self._counts["bad_header_lines"] += 1
                 log.warning("%s: unreadable header line %r", self.path, content + label)
+        return header
 
     @staticmethod
     def _gps_slots(obs_types: Mapping[str, tuple[str, ...]]) -> tuple[int, int, int, int, int]:
@@ -407,16 +395,17 @@ class ObsReader:
             records.append(line.rstrip("\r\n"))
         self._counts["event_records"] += len(records)
         if flag in (3, 4):
-            fields: dict[str, object] = {}
             types = {k: list(v) for k, v in self.header.obs_types.items()}
-            before = dict(types)
+            before = {k: list(v) for k, v in types.items()}
             header = ((r[:60], r[60:].strip()) for r in records)
-            self._apply_header(header, fields, types)
+            updated = self._apply_header(header, self.header, types)
             if types != before:
                 log.info("%s: observation types changed in the file", self.path)
-                obs_types = {k: tuple(v) for k, v in types.items()}
-                self.header = dataclasses.replace(self.header, obs_types=obs_types)
-                self._slots = self._gps_slots(obs_types)
+                updated = dataclasses.replace(
+                    updated, obs_types={k: tuple(v) for k, v in types.items()}
+                )
+                self._slots = self._gps_slots(updated.obs_types)
+            self.header = updated
 
     def _epoch_v3(self, line: str, lines: _Lines) -> _Epoch | None:
         if line[:1] != ">":
