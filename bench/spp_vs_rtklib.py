@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import calendar
+import contextlib
 import math
 import os
 import shutil
@@ -178,10 +179,7 @@ def compare(ours: OursRun, rtklib: RtklibRun) -> Comparison:
     if not common:
         return Comparison(0, math.nan, math.nan, math.nan)
     diffs = np.array(
-        [
-            math.dist(ours.fixes[k].solution.position_ecef_m, rtklib.solutions[k])
-            for k in common
-        ]
+        [math.dist(ours.fixes[k].solution.position_ecef_m, rtklib.solutions[k]) for k in common]
     )
     return Comparison(
         len(common),
@@ -251,10 +249,8 @@ def _solve_only_s(rt17: Path) -> float:
     raw = [positioner.observation_epoch(r) for r in reports if isinstance(r, RawMeasurementEpoch)]
     start = time.perf_counter()
     for obs in raw:
-        try:
+        with contextlib.suppress(PositioningError):
             positioner.position(obs)
-        except PositioningError:
-            pass
     return time.perf_counter() - start
 
 

@@ -45,10 +45,11 @@ def _ephemerides() -> list[GpsEphemeris]:
         plane, slot = divmod(k, 4)
         out.append(
             GpsEphemeris(
-                prn=k + 1, week=WEEK, iodc=k, iode=k, tow_s=30_000, toc_s=36_000, toe_s=36_000,
-                tgd_s=-5e-9, af2_s_per_s2=0.0, af1_s_per_s=1e-12 * (k % 5), af0_s=1e-5 * (k % 7 - 3),
-                crs_m=0.0, delta_n_rad_per_s=0.0, m0_rad=slot * math.pi / 2 + plane * 0.5, cuc_rad=0.0,
-                eccentricity=0.01, cus_rad=0.0, sqrt_a_sqrt_m=5153.7, cic_rad=0.0,
+                prn=k + 1, week=WEEK, iodc=k, iode=k, tow_s=30_000, toc_s=36_000,
+                toe_s=36_000, tgd_s=-5e-9, af2_s_per_s2=0.0, af1_s_per_s=1e-12 * (k % 5),
+                af0_s=1e-5 * (k % 7 - 3), crs_m=0.0, delta_n_rad_per_s=0.0,
+                m0_rad=slot * math.pi / 2 + plane * 0.5, cuc_rad=0.0, eccentricity=0.01,
+                cus_rad=0.0, sqrt_a_sqrt_m=5153.7, cic_rad=0.0,
                 omega0_rad=-math.pi + plane * math.pi / 3, cis_rad=0.0, i0_rad=0.96, crc_m=0.0,
                 omega_rad=0.3, omega_dot_rad_per_s=-8e-9, idot_rad_per_s=0.0, flags=0,
             )
@@ -116,7 +117,9 @@ def _epoch(
         ahead, _ = _range_m(eph, _truth(h, vel_enu)[0], t_true + h)
         behind, _ = _range_m(eph, _truth(-h, vel_enu)[0], t_true - h)
         drift_sv = float(
-            satellite_states([eph.prn], pack(eph)[None, :], np.array([t_true])).clock_drift_s_per_s[0]
+            satellite_states([eph.prn], pack(eph)[None, :], np.array([t_true])).clock_drift_s_per_s[
+                0
+            ]
         )
         rate = (ahead - behind) / (2 * h) + DRIFT_MPS - SPEED_OF_LIGHT_MPS * drift_sv
         sats.append(
@@ -196,7 +199,9 @@ def test_covariance_matches_the_scatter() -> None:
                 for s in epoch0.satellites
             ),
         )
-        opts = SppOptions(elevation_mask_deg=5.0, raim_exclusion=False, false_alarm_probability=1e-9)
+        opts = SppOptions(
+            elevation_mask_deg=5.0, raim_exclusion=False, false_alarm_probability=1e-9
+        )
         sol = solve(noisy, STORE, None, opts, initial_ecef_m=base.position_ecef_m)
         err = _enu_error(sol)
         cov = np.array(sol.position_cov_enu_m2)
