@@ -17,7 +17,8 @@ clock bias, as rnx2rtkp's). Printed per file (``name: value``): epochs solved by
 median/p95/max 3-D difference (m), RAIM exclusions, for the static files with L1 Doppler
 the RMS of our 3-D Doppler speed (m/s), wall times (ours: reading, decoding and
 solving in this process; rnx2rtkp: its process, reading the RINEX included; convbin is
-not counted) and the per-epoch cost.
+not counted; the fastest of ``--repeats`` runs each, since the machine is shared) and the
+per-epoch cost.
 
 Run: ``.venv/bin/python bench/spp_vs_rtklib.py [--data DIR] [--all]`` (``--all`` adds the
 2014-07-05 files, whose receiver clock is wrong: documented, not a target).
@@ -95,8 +96,9 @@ def data_dir() -> Path:
     return root / "real" / "trimble-rt17"
 
 
-def run_rtklib(rt17: Path, day: str, workdir: Path) -> RtklibRun:
-    """convbin then rnx2rtkp -p 0 on ``rt17`` (``day`` as yyyy/mm/dd); rnx2rtkp is timed."""
+def run_rtklib(rt17: Path, day: str, workdir: Path, repeats: int = 1) -> RtklibRun:
+    """convbin then rnx2rtkp -p 0 on ``rt17`` (``day`` as yyyy/mm/dd); rnx2rtkp is timed
+    (the fastest of ``repeats`` runs)."""
     obs, nav, pos = workdir / "x.obs", workdir / "x.nav", workdir / "x.pos"
     conf = workdir / "opts.conf"
     conf.write_text(RTKLIB_OPTIONS)
@@ -105,12 +107,14 @@ def run_rtklib(rt17: Path, day: str, workdir: Path) -> RtklibRun:
          str(nav)],
         check=True, capture_output=True,
     )  # fmt: skip
-    start = time.perf_counter()
-    subprocess.run(
-        ["rnx2rtkp", "-p", "0", "-u", "-k", str(conf), "-o", str(pos), str(obs), str(nav)],
-        check=True, capture_output=True,
-    )  # fmt: skip
-    wall_s = time.perf_counter() - start
+    wall_s = math.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        subprocess.run(
+            ["rnx2rtkp", "-p", "0", "-u", "-k", str(conf), "-o", str(pos), str(obs), str(nav)],
+            check=True, capture_output=True,
+        )  # fmt: skip
+        wall_s = min(wall_s, time.perf_counter() - start)
     epochs_in = sum(1 for line in obs.read_text().splitlines() if line.startswith(">"))
     return RtklibRun(parse_pos(pos.read_text()), wall_s, epochs_in)
 
@@ -201,12 +205,14 @@ def speed_rms_mps(ours: OursRun) -> float | None:
     return math.sqrt(statistics.fmean(s * s for s in speeds))
 
 
-def bench_file(name: str, rt17: Path, day: str) -> None:
-    """Print the comparison of one file."""
+def bench_file(name: str, rt17: Path, day: str, repeats: int) -> None:
+    """Print the comparison of one file (wall times: the fastest of ``repeats`` runs)."""
     with tempfile.TemporaryDirectory(prefix="spp-bench-") as tmp:
-        rtk = run_rtklib(rt17, day, Path(tmp))
+        rtk = run_rtklib(rt17, day, Path(tmp), repeats)
     stream = run_ours(rt17, ephemerides_first=False)
-    loaded = run_ours(rt17, ephemerides_first=True)
+    loaded = min(
+        (run_ours(rt17, ephemerides_first=True) for _ in range(repeats)), key=lambda r: r.wall_s
+    )
     print(f"{name}.epochs_in: {rtk.epochs_in}")
     print(f"{name}.rnx2rtkp_solved: {len(rtk.solutions)}")
     for label, ours in (("file", loaded), ("stream", stream)):
@@ -258,6 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=None, help="folder of the rt17 files")
     parser.add_argument("--all", action="store_true", help="also the 2014-07-05 files")
+    parser.add_argument("--repeats", type=int, default=5, help="timed runs, the fastest kept")
     args = parser.parse_args(argv)
     if shutil.which("convbin") is None or shutil.which("rnx2rtkp") is None:
         print("convbin/rnx2rtkp not installed (Debian package rtklib)", file=sys.stderr)
@@ -267,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
     for stamp, day in days:
         for kind in TARGET_FILES:
             rt17 = folder / f"rt17{kind}_{stamp}.rt17"
-            bench_file(f"rt17{kind}_{stamp}", rt17, day)
+            bench_file(f"rt17{kind}_{stamp}", rt17, day, args.repeats)
     return 0
 
 

@@ -93,6 +93,7 @@ MAX_GPS_PRN = 32
 _OMEGA_OVER_C = EARTH_ROTATION_RAD_PER_S / SPEED_OF_LIGHT_MPS
 BoolArray = NDArray[np.bool_]
 _NEAR_CENTRE_M = 1.0e6  # below this distance from the centre there is no local horizon
+_LOCAL_REUSE_M = 1.0  # elevations/atmosphere/weights are recomputed after a step this long
 
 
 @dataclass(frozen=True, slots=True)
@@ -307,34 +308,40 @@ def _fit(
     x = x0.astype(np.float64, copy=True)
     mask_rad = math.radians(options.elevation_mask_deg)
     n = len(rows.prns)
+    design = np.ones((n, 4))
+    local_at: FloatArray | None = None
     for iteration in range(1, options.max_iterations + 1):
         d = sat - x[:3]
         dist = np.sqrt(np.einsum("ij,ij->i", d, d))
         los = d / dist[:, None]
         sagnac = _OMEGA_OVER_C * (sat[:, 0] * x[1] - sat[:, 1] * x[0])
-        az, el, delay, var_atm = _local(x, los, ion, tow_s, options)
-        used = selected & (el >= mask_rad) if np.linalg.norm(x[:3]) > _NEAR_CENTRE_M else selected
-        if int(used.sum()) < 4:
-            raise PositioningError(
-                f"{int(used.sum())} satellites above the {options.elevation_mask_deg:g} deg "
-                "mask; 4 are needed"
-            )
+        if local_at is None or float(np.linalg.norm(x[:3] - local_at)) > _LOCAL_REUSE_M:
+            # directions, atmosphere and weights change by < 1e-6 relative per metre moved
+            local_at = x[:3].copy()
+            az, el, delay, var_atm = _local(x, los, ion, tow_s, options)
+            centre = float(np.linalg.norm(x[:3])) <= _NEAR_CENTRE_M
+            used = selected if centre else selected & (el >= mask_rad)
+            count = int(used.sum())
+            if count < 4:
+                raise PositioningError(
+                    f"{count} satellites above the {options.elevation_mask_deg:g} deg "
+                    "mask; 4 are needed"
+                )
+            sigma = np.sqrt(_variance(np.sin(el), rows.states.ura_variance_m2, var_atm, options))
+            weight = 1.0 / sigma[used]
         residual = rows.range_m - (dist + sagnac + x[3] - rows.clock_m + delay)
-        sin_el = np.sin(el)
-        var = _variance(sin_el, rows.states.ura_variance_m2, var_atm, options)
-        sigma = np.sqrt(var)
-        H = np.column_stack((-los, np.ones(n)))[used] / sigma[used, None]
-        v = residual[used] / sigma[used]
-        normal = H.T @ H
+        design[:, :3] = -los
+        H = design[used] * weight[:, None]
+        v = residual[used] * weight
         try:
-            cov = np.asarray(np.linalg.inv(normal), dtype=np.float64)
+            cov = np.asarray(np.linalg.inv(H.T @ H), dtype=np.float64)
         except np.linalg.LinAlgError as exc:
             raise PositioningError(f"singular geometry: {exc}") from exc
         dx = cov @ (H.T @ v)
         x = x + dx
         if float(np.linalg.norm(dx)) < options.convergence_m:
             # residuals at the converged point (the last step moved it < 0.1 mm)
-            res = np.where(used, residual - np.column_stack((-los, np.ones(n))) @ dx, 0.0)
+            res = np.where(used, residual - design @ dx, 0.0)
             chi2 = float(np.sum((res[used] / sigma[used]) ** 2))
             return _Fit(x, cov, used, res, sigma, az, el, los, chi2, iteration)
     raise PositioningError(f"no convergence in {options.max_iterations} iterations")
