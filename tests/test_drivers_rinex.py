@@ -13,6 +13,7 @@ the name, Hatanaka, not RINEX).
 from __future__ import annotations
 
 import gzip
+import itertools
 import math
 import shutil
 import subprocess
@@ -26,6 +27,7 @@ from markovgps.core.errors import DeviceError, EndOfSourceError, ProtocolError, 
 from markovgps.drivers.rinex.nav import read_nav
 from markovgps.drivers.rinex.obs import ObsReader, RawObsEpoch
 from markovgps.drivers.rinex.session import RinexSource, find_nav_file, open_rinex_session
+from markovgps.drivers.rinex.text import gps_week_tow
 from markovgps.drivers.sources import open_source, parse
 from markovgps.drivers.sources.replay import ReplaySource
 from markovgps.drivers.sources.uri import ReplaySettings
@@ -424,6 +426,48 @@ def test_session_positions_near_the_marker() -> None:
     session.close()
 
 
+RTKLIB_SPP = "pos1-navsys=1\npos1-elmask=15\npos1-ionoopt=brdc\npos1-tropopt=saas\n"
+
+
+def _rnx2rtkp_ecef(tmp_path: Path, obs: Path, nav: Path) -> dict[float, tuple[float, ...]]:
+    """rnx2rtkp -p 0 -e (GPS only, 15 deg, broadcast iono, Saastamoinen): GPST key -> ECEF."""
+    conf = tmp_path / "spp.conf"
+    conf.write_text(RTKLIB_SPP)
+    pos = tmp_path / "out.pos"
+    subprocess.run(
+        [require_program("rnx2rtkp"), "-p", "0", "-e", "-k", str(conf), "-o", str(pos),
+         str(obs), str(nav)],
+        check=True, capture_output=True, timeout=120,
+    )  # fmt: skip
+    out = {}
+    for line in pos.read_text().splitlines():
+        if line.startswith("%") or not line.strip():
+            continue
+        ymd, hms, x, y, z = line.split()[:5]
+        yy, mo, dd = (int(v) for v in ymd.split("/"))
+        hh, mi, ss = hms.split(":")
+        week, tow = gps_week_tow(yy, mo, dd, int(hh), int(mi), float(ss))
+        out[round(week * 604_800 + tow, 1)] = (float(x), float(y), float(z))
+    return out
+
+
+def test_session_fixes_match_rnx2rtkp(tmp_path: Path) -> None:
+    """The whole chain (reader, navigation, positioner) against RTKLIB reading the same
+    files, at issue 10's targets: median 3-D difference <= 0.3 m, 95th percentile <= 1 m,
+    the same epochs solved within 2 %."""
+    obs = real_file("geonet-rinex", "30400920.05o")
+    nav = real_file("geonet-rinex", "30400920.05n")
+    theirs = _rnx2rtkp_ecef(tmp_path, obs, nav)
+    session = open_rinex_session(obs, nav)
+    ours = {round(f.solution.gps_time_s, 1): f.solution.position_ecef_m for f in session.fixes()}
+    session.close()
+    assert len(theirs) > 100 and abs(len(ours) - len(theirs)) <= 0.02 * len(theirs)
+    common = sorted(set(ours) & set(theirs))
+    assert len(common) >= 0.98 * len(theirs)
+    diffs = sorted(math.dist(ours[k], theirs[k]) for k in common)
+    assert diffs[len(diffs) // 2] <= 0.3 and diffs[int(0.95 * (len(diffs) - 1))] <= 1.0
+
+
 def test_replay_uri_gives_rinex_epochs() -> None:
     obs = real_file("nagoya-static-rinex", "rover.obs.gz")
     nav = real_file("nagoya-static-rinex", "base.nav")
@@ -459,7 +503,7 @@ def test_replay_is_paced_by_the_epoch_times() -> None:
         assert epoch is not None and epoch.time_s is not None
         times.append(epoch.time_s)
     source.close()
-    gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(times)]
     assert [round(w, 3) for w in clock.waits] == [round(g / 10.0, 3) for g in gaps]  # 30 s / 10
     assert all(abs(g - 30.0) < 0.01 for g in gaps)
 
