@@ -127,10 +127,6 @@ class RinexSession:
     def counts(self) -> SessionCounts:
         return SessionCounts(self._epochs, self._fixes, dict(self._unsolved))
 
-    def observations(self) -> Iterator[ObservationEpoch]:
-        """The GPS observation epochs, as the reader gives them."""
-        return self.reader.epochs()
-
     def fixes(self) -> Iterator[ComputedFix]:
         """A computed fix for every epoch that solves; the others are counted by reason."""
         for obs in self.reader.epochs():
@@ -141,7 +137,9 @@ class RinexSession:
 
     def solve(self, obs: ObservationEpoch) -> ComputedFix | None:
         """One epoch's fix (ephemerides up to its time given to the positioner first)."""
-        assert obs.gps_week is not None  # RINEX epochs always have their week
+        if obs.gps_week is None:  # not from a RINEX file, whose epochs all have their week
+            self._unsolved["no_week"] += 1
+            return None
         t_gps_s = obs.gps_week * SECONDS_PER_WEEK + obs.receive_tow_s
         horizon_s = t_gps_s + EXTENDED_FIT_HALF_INTERVAL_S
         pending = self._pending
