@@ -17,8 +17,9 @@ clock bias, as rnx2rtkp's). Printed per file (``name: value``): epochs solved by
 median/p95/max 3-D difference (m), RAIM exclusions, for the static files with L1 Doppler
 the RMS of our 3-D Doppler speed (m/s), wall times (ours: reading, decoding and
 solving in this process; rnx2rtkp: its process, reading the RINEX included; convbin is
-not counted; the fastest of ``--repeats`` runs each, since the machine is shared) and the
-per-epoch cost.
+not counted; the fastest of ``--repeats`` runs each, since the machine is shared), the CPU
+times likewise (ours: this process; rnx2rtkp: the child's user + system time), less
+disturbed by other load than wall time, and the per-epoch cost.
 
 Run: ``.venv/bin/python bench/spp_vs_rtklib.py [--data DIR] [--all]`` (``--all`` adds the
 2014-07-05 files, whose receiver clock is wrong: documented, not a target).
@@ -31,6 +32,7 @@ import calendar
 import contextlib
 import math
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -61,6 +63,7 @@ class RtklibRun:
     solutions: dict[float, tuple[float, float, float]]
     wall_s: float
     epochs_in: int
+    cpu_s: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,6 +74,7 @@ class OursRun:
     wall_s: float
     epochs_in: int
     counters: dict[str, int]
+    cpu_s: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,16 +111,23 @@ def run_rtklib(rt17: Path, day: str, workdir: Path, repeats: int = 1) -> RtklibR
          str(nav)],
         check=True, capture_output=True,
     )  # fmt: skip
-    wall_s = math.inf
+    wall_s = cpu_s = math.inf
     for _ in range(repeats):
+        cpu0 = _children_cpu_s()
         start = time.perf_counter()
         subprocess.run(
             ["rnx2rtkp", "-p", "0", "-u", "-k", str(conf), "-o", str(pos), str(obs), str(nav)],
             check=True, capture_output=True,
         )  # fmt: skip
         wall_s = min(wall_s, time.perf_counter() - start)
+        cpu_s = min(cpu_s, _children_cpu_s() - cpu0)
     epochs_in = sum(1 for line in obs.read_text().splitlines() if line.startswith(">"))
-    return RtklibRun(parse_pos(pos.read_text()), wall_s, epochs_in)
+    return RtklibRun(parse_pos(pos.read_text()), wall_s, epochs_in, cpu_s)
+
+
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def parse_pos(text: str) -> dict[float, tuple[float, float, float]]:
@@ -145,6 +156,7 @@ def run_ours(rt17: Path, *, ephemerides_first: bool) -> OursRun:
     """Our fixes of ``rt17``: as the daemon decodes the stream, or with the file's
     ephemerides and ION loaded before the first epoch (see the module)."""
     start = time.perf_counter()
+    cpu0 = time.process_time()
     date_hint, chunks = read_session_file(rt17)
     decoder = StreamDecoder(str(rt17), date_hint, spp="off")
     reports: list[object] = []
@@ -169,7 +181,8 @@ def run_ours(rt17: Path, *, ephemerides_first: bool) -> OursRun:
         if fix is not None:
             fixes[_key(fix)] = fix
     wall_s = time.perf_counter() - start
-    return OursRun(fixes, wall_s, epochs_in, dict(positioner.counters))
+    cpu_s = time.process_time() - cpu0
+    return OursRun(fixes, wall_s, epochs_in, dict(positioner.counters), cpu_s)
 
 
 def _key(fix: ComputedFix) -> float:
@@ -210,9 +223,8 @@ def bench_file(name: str, rt17: Path, day: str, repeats: int) -> None:
     with tempfile.TemporaryDirectory(prefix="spp-bench-") as tmp:
         rtk = run_rtklib(rt17, day, Path(tmp), repeats)
     stream = run_ours(rt17, ephemerides_first=False)
-    loaded = min(
-        (run_ours(rt17, ephemerides_first=True) for _ in range(repeats)), key=lambda r: r.wall_s
-    )
+    runs = [run_ours(rt17, ephemerides_first=True) for _ in range(repeats)]
+    loaded = min(runs, key=lambda r: r.wall_s)
     print(f"{name}.epochs_in: {rtk.epochs_in}")
     print(f"{name}.rnx2rtkp_solved: {len(rtk.solutions)}")
     for label, ours in (("file", loaded), ("stream", stream)):
@@ -232,6 +244,10 @@ def bench_file(name: str, rt17: Path, day: str, repeats: int) -> None:
     print(f"{name}.wall_ours_s: {loaded.wall_s:.4f}")
     print(f"{name}.wall_rnx2rtkp_s: {rtk.wall_s:.4f}")
     print(f"{name}.wall_ratio_ours_over_rnx2rtkp: {loaded.wall_s / rtk.wall_s:.2f}")
+    fastest_cpu_s = min(r.cpu_s for r in runs)
+    print(f"{name}.cpu_ours_s: {fastest_cpu_s:.4f}")
+    print(f"{name}.cpu_rnx2rtkp_s: {rtk.cpu_s:.4f}")
+    print(f"{name}.cpu_ratio_ours_over_rnx2rtkp: {fastest_cpu_s / max(rtk.cpu_s, 1e-6):.2f}")
     ours_per_epoch = loaded.wall_s / max(len(loaded.fixes), 1)
     rtk_per_epoch = rtk.wall_s / max(len(rtk.solutions), 1)
     print(f"{name}.per_epoch_ours_ms: {1e3 * ours_per_epoch:.3f}")

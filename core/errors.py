@@ -46,3 +46,8 @@ class EndOfSourceError(MarkovGpsError, EOFError):
 class PositioningError(MarkovGpsError):
     """No position can be computed from the measurements given (too few usable satellites,
     no ephemeris, no GPS week, a diverging or failed solution); the message says which."""
+
+
+class IntegrityError(PositioningError):
+    """The residuals of a position fail the integrity (RAIM) test and no single satellite's
+    exclusion repairs them."""

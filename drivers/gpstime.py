@@ -7,8 +7,18 @@ the GPS navigation message); :data:`LEAP_SECONDS` is the fallback table.
 
 from __future__ import annotations
 
+from markovgps.core.gnss.constants import SECONDS_PER_WEEK
+
+__all__ = [
+    "GPS_EPOCH_UNIX_S",
+    "LEAP_SECONDS",
+    "SECONDS_PER_WEEK",  # core's, re-exported for the decoders
+    "gps_to_unix_s",
+    "leap_seconds_at_gps",
+    "resolve_week_rollover",
+]
+
 GPS_EPOCH_UNIX_S = 315_964_800  # 1980-01-06T00:00:00Z as POSIX seconds
-SECONDS_PER_WEEK = 604_800
 
 # (first POSIX second at which the offset applies, GPS - UTC in seconds)
 LEAP_SECONDS: tuple[tuple[int, int], ...] = (

@@ -34,7 +34,8 @@ from collections import Counter
 from dataclasses import dataclass
 from datetime import UTC, date, datetime
 
-from markovgps.core.errors import PositioningError
+from markovgps.core.errors import IntegrityError, PositioningError
+from markovgps.core.gnss.constants import SECONDS_PER_WEEK
 from markovgps.core.gnss.ephemeris import EphemerisStore
 from markovgps.core.gnss.spp import SppOptions, SppSolution, solve
 from markovgps.core.gnss.types import (
@@ -45,7 +46,7 @@ from markovgps.core.gnss.types import (
 )
 
 from .epoch import Dops, Epoch, FixMode, FixStatus, ReceiverSigmas
-from .gpstime import GPS_EPOCH_UNIX_S, SECONDS_PER_WEEK, gps_to_unix_s, leap_seconds_at_gps
+from .gpstime import GPS_EPOCH_UNIX_S, gps_to_unix_s, leap_seconds_at_gps
 from .sky import Satellite, Sky
 from .trimble_records import RawMeasurementEpoch
 
@@ -110,10 +111,16 @@ class Positioner:
             if not len(self.ephemerides):
                 self.counters["no_ephemeris"] += 1
                 return None
+            observations = self.observation_epoch(report)
+            if observations.gps_week is None:
+                self._count_failure("no_week", WEEK_UNKNOWN)
+                return None
             try:
-                return self.position(self.observation_epoch(report))
+                return self.position(observations)
+            except IntegrityError as exc:
+                self._count_failure("raim_failed", str(exc))
             except PositioningError as exc:
-                self._count_failure(exc)
+                self._count_failure("unsolved", str(exc))
         return None
 
     # -- conversion -----------------------------------------------------------
@@ -229,14 +236,10 @@ class Positioner:
             protocol=self.protocol,
         )
 
-    def _count_failure(self, exc: PositioningError) -> None:
-        text = str(exc)
-        if text == WEEK_UNKNOWN:
-            self.counters["no_week"] += 1
-            if not self._warned_week:
-                self._warned_week = True
-                logger.warning("%s: %s", self.device, text)
-            return
-        reason = "raim_failed" if "residual test" in text else "unsolved"
+    def _count_failure(self, reason: str, text: str) -> None:
         self.counters[reason] += 1
-        logger.debug("%s: no position: %s", self.device, text)
+        if reason == "no_week" and not self._warned_week:
+            self._warned_week = True
+            logger.warning("%s: %s", self.device, text)
+        else:
+            logger.debug("%s: no position: %s", self.device, text)

@@ -33,8 +33,8 @@ from markovgps.core.gnss.ephemeris import (
 )
 from markovgps.core.gnss.types import GpsEphemeris
 from markovgps.drivers.decoder import StreamDecoder, read_session_file
+from markovgps.drivers.gpstime import GPS_EPOCH_UNIX_S
 
-GPS_EPOCH_UNIX_S = 315_964_800
 _TRACE = re.compile(
     r"^4 (\d{4})/(\d\d)/(\d\d) (\d\d):(\d\d):(\d\d\.\d+) sat=\s*(\d+) "
     r"rs=\s*(\S+)\s+(\S+)\s+(\S+) dts=\s*(\S+)"

@@ -171,20 +171,21 @@ def clock_polynomial_s(rows: FloatArray, t_gps_s: FloatArray) -> FloatArray:
 def satellite_states(prns: Sequence[int], rows: FloatArray, t_gps_s: FloatArray) -> SatelliteStates:
     """The states of the satellites whose packed ephemerides are ``rows`` (n, 23) at the
     GPS times ``t_gps_s`` (n,) (IS-GPS-200 Table 20-IV and its derivative)."""
-    col = _C
-    r = rows
-    a = r[:, col["sqrt_a"]] ** 2
-    e = r[:, col["e"]]
-    tk = t_gps_s - r[:, col["toe"]]
-    mean_motion = np.sqrt(GM_EARTH_M3_PER_S2 / a**3) + r[:, col["dn"]]
-    mean_anomaly = r[:, col["m0"]] + mean_motion * tk
+    (
+        toe, toc, toe_sow, sqrt_a, e, dn, m0, omega, cuc, cus, crc, crs, cic, cis, i0, idot,
+        omega0, omega_dot, af0, af1, af2, tgd, ura_var,
+    ) = rows.T  # fmt: skip
+    a = sqrt_a * sqrt_a
+    tk = t_gps_s - toe
+    mean_motion = np.sqrt(GM_EARTH_M3_PER_S2 / (a * a * a)) + dn
+    mean_anomaly = m0 + mean_motion * tk
     ecc_anomaly = mean_anomaly.copy()
     for _ in range(KEPLER_MAX_ITERATIONS):
         step = (ecc_anomaly - e * np.sin(ecc_anomaly) - mean_anomaly) / (
             1.0 - e * np.cos(ecc_anomaly)
         )
         ecc_anomaly -= step
-        if float(np.max(np.abs(step), initial=0.0)) < KEPLER_TOLERANCE_RAD:
+        if float(np.abs(step).max(initial=0.0)) < KEPLER_TOLERANCE_RAD:
             break
     sin_e, cos_e = np.sin(ecc_anomaly), np.cos(ecc_anomaly)
     one_minus = 1.0 - e * cos_e
@@ -192,43 +193,41 @@ def satellite_states(prns: Sequence[int], rows: FloatArray, t_gps_s: FloatArray)
     root = np.sqrt(1.0 - e * e)
     true_anomaly = np.arctan2(root * sin_e, cos_e - e)
     true_rate = ecc_rate * root / one_minus
-    phi = true_anomaly + r[:, col["omega"]]
+    phi = true_anomaly + omega
     s2, c2 = np.sin(2.0 * phi), np.cos(2.0 * phi)
-    cus, cuc = r[:, col["cus"]], r[:, col["cuc"]]
-    crs, crc = r[:, col["crs"]], r[:, col["crc"]]
-    cis, cic = r[:, col["cis"]], r[:, col["cic"]]
     u = phi + cus * s2 + cuc * c2
     radius = a * one_minus + crs * s2 + crc * c2
-    incl = r[:, col["i0"]] + r[:, col["idot"]] * tk + cis * s2 + cic * c2
+    incl = i0 + idot * tk + cis * s2 + cic * c2
     u_rate = true_rate * (1.0 + 2.0 * (cus * c2 - cuc * s2))
     radius_rate = a * e * sin_e * ecc_rate + 2.0 * true_rate * (crs * c2 - crc * s2)
-    incl_rate = r[:, col["idot"]] + 2.0 * true_rate * (cis * c2 - cic * s2)
-    node_rate = r[:, col["omega_dot"]] - EARTH_ROTATION_RAD_PER_S
-    node = r[:, col["omega0"]] + node_rate * tk - EARTH_ROTATION_RAD_PER_S * r[:, col["toe_sow"]]
+    incl_rate = idot + 2.0 * true_rate * (cis * c2 - cic * s2)
+    node_rate = omega_dot - EARTH_ROTATION_RAD_PER_S
+    node = omega0 + node_rate * tk - EARTH_ROTATION_RAD_PER_S * toe_sow
     cu, su = np.cos(u), np.sin(u)
     xp, yp = radius * cu, radius * su
     xp_rate = radius_rate * cu - radius * u_rate * su
     yp_rate = radius_rate * su + radius * u_rate * cu
     cn, sn = np.cos(node), np.sin(node)
     ci, si = np.cos(incl), np.sin(incl)
-    x = xp * cn - yp * ci * sn
-    y = xp * sn + yp * ci * cn
-    z = yp * si
-    vx = xp_rate * cn - yp_rate * ci * sn + yp * si * incl_rate * sn - node_rate * y
-    vy = xp_rate * sn + yp_rate * ci * cn - yp * si * incl_rate * cn + node_rate * x
-    vz = yp_rate * si + yp * ci * incl_rate
-    dt = t_gps_s - r[:, col["toc"]]
-    af1, af2 = r[:, col["af1"]], r[:, col["af2"]]
-    relativity_s = RELATIVITY_F_S_PER_SQRT_M * e * r[:, col["sqrt_a"]] * sin_e
-    relativity_rate = RELATIVITY_F_S_PER_SQRT_M * e * r[:, col["sqrt_a"]] * cos_e * ecc_rate
+    n = rows.shape[0]
+    position = np.empty((n, 3))
+    velocity = np.empty((n, 3))
+    x = position[:, 0] = xp * cn - yp * ci * sn
+    y = position[:, 1] = xp * sn + yp * ci * cn
+    position[:, 2] = yp * si
+    velocity[:, 0] = xp_rate * cn - yp_rate * ci * sn + yp * si * incl_rate * sn - node_rate * y
+    velocity[:, 1] = xp_rate * sn + yp_rate * ci * cn - yp * si * incl_rate * cn + node_rate * x
+    velocity[:, 2] = yp_rate * si + yp * ci * incl_rate
+    dt = t_gps_s - toc
+    relativity = RELATIVITY_F_S_PER_SQRT_M * e * sqrt_a
     return SatelliteStates(
         prns=tuple(prns),
-        position_ecef_m=np.column_stack((x, y, z)),
-        velocity_ecef_mps=np.column_stack((vx, vy, vz)),
-        clock_bias_s=r[:, col["af0"]] + dt * (af1 + dt * af2) + relativity_s,
-        clock_drift_s_per_s=af1 + 2.0 * af2 * dt + relativity_rate,
-        tgd_s=r[:, col["tgd"]].copy(),
-        ura_variance_m2=r[:, col["ura_var"]].copy(),
+        position_ecef_m=position,
+        velocity_ecef_mps=velocity,
+        clock_bias_s=af0 + dt * (af1 + dt * af2) + relativity * sin_e,
+        clock_drift_s_per_s=af1 + 2.0 * af2 * dt + relativity * cos_e * ecc_rate,
+        tgd_s=tgd.copy(),
+        ura_variance_m2=ura_var.copy(),
     )
 
 

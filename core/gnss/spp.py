@@ -44,7 +44,9 @@ quantile for ``n - 4`` degrees of freedom at ``false_alarm_probability`` (0.001 
 default: RTKLIB's ``chisqr`` table is the same quantile). When it fails, each satellite in
 turn is left out; of the subsets with at least 5 satellites that pass the test (and the
 GDOP limit, 30), the one with the smallest weighted sum of squares is the solution and
-the satellite left out is reported in ``excluded_prns``. Where we differ from RTKLIB:
+the satellite left out is reported in ``excluded_prns``; when none passes (or fewer than 6
+satellites leave nothing to exclude): :class:`~markovgps.core.errors.IntegrityError`.
+Where we differ from RTKLIB:
 RTKLIB's RAIM (``raim_fde``) is off by default, so an epoch failing the test is not
 solved there; ours excludes by default (``SppOptions.raim_exclusion``), and picks the
 subset by its weighted rather than its unweighted residuals.
@@ -67,7 +69,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from markovgps.core.chi2 import chi2_quantile
-from markovgps.core.errors import PositioningError
+from markovgps.core.errors import IntegrityError, PositioningError
 from markovgps.core.frames import ecef_to_geodetic_scalar, enu_rotation
 
 from .atmosphere import klobuchar_delay_m, saastamoinen_delay_m
@@ -406,7 +408,7 @@ def _exclude_one(
         f"with {used_idx.size} satellites"
     )
     if not options.raim_exclusion or used_idx.size < 6:
-        raise PositioningError(failed + ("" if options.raim_exclusion else "; exclusion is off"))
+        raise IntegrityError(failed + ("" if options.raim_exclusion else "; exclusion is off"))
     best: tuple[_Fit, int, float] | None = None
     for i in used_idx:
         keep = fit.used.copy()
@@ -423,7 +425,7 @@ def _exclude_one(
         if best is None or trial.chi2 < best[0].chi2:
             best = (trial, int(i), limit)
     if best is None:
-        raise PositioningError(failed + "; no single satellite's exclusion passes it")
+        raise IntegrityError(failed + "; no single satellite's exclusion passes it")
     return best[0], (rows.prns[best[1]],), best[2]
 
 
