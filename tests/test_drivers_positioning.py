@@ -7,6 +7,7 @@ near it (within 5 sigma of their own covariance, and the SPP scatter of a few me
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from datetime import date
@@ -100,3 +101,24 @@ def test_decode_spp_prints_tpv_and_sky(capsys: pytest.CaptureFixture[str]) -> No
     assert all(sat["used"] for sat in skies[0]["satellites"])  # type: ignore[attr-defined]
     assert main(["decode", str(path)]) == 0
     assert capsys.readouterr().out == ""  # without --spp: no position record, nothing
+
+
+def test_bad_measurements_are_counted_not_raised() -> None:
+    _, reports = _reports("off")
+    positioner = Positioner("x")
+    for r in reports:
+        if not isinstance(r, RawMeasurementEpoch):
+            positioner.feed(r)
+    raw = next(r for r in reports if isinstance(r, RawMeasurementEpoch))
+    broken = dataclasses.replace(
+        raw,
+        measurements=tuple(
+            dataclasses.replace(m, l1_pseudorange_m=math.nan) for m in raw.measurements
+        ),
+    )
+    assert positioner.feed(broken) is None
+    assert positioner.counters["unsolved"] == 1
+    obs = positioner.observation_epoch(raw)
+    # C/A on L1 (FLAGS2 bit 0 clear in this file) is C1; the Doppler keeps RT17's sign
+    assert all(s.c1_m is not None and s.p1_m is None for s in obs.satellites)
+    assert [s.d1_hz for s in obs.satellites] == [m.l1_doppler_hz for m in raw.measurements]
