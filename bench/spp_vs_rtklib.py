@@ -12,6 +12,9 @@ Ours runs in this process on the RT17 file itself, two ways:
 * ``file``: the file's ephemerides and ION first, then every measurement epoch (what
   rnx2rtkp does with a navigation file): the like-for-like comparison.
 
+The L1/L2 ionosphere-free option is compared with rnx2rtkp's (``pos1-ionoopt=dual-freq``,
+``pos1-frequency=l1+l2``) the same way, with the file's ephemerides first.
+
 Epochs are matched by their UTC time (ours: the receive time corrected by the solved
 clock bias, as rnx2rtkp's). Printed per file (``name: value``): epochs solved by each,
 median/p95/max 3-D difference (m), RAIM exclusions, for the static files with L1 Doppler
@@ -46,12 +49,15 @@ import numpy as np
 
 from markovgps.core.errors import PositioningError
 from markovgps.core.frames import geodetic_to_ecef_scalar
+from markovgps.core.gnss.spp import SppOptions
 from markovgps.core.gnss.types import GpsEphemeris, IonUtc
 from markovgps.drivers.decoder import StreamDecoder, read_session_file
 from markovgps.drivers.positioning import ComputedFix, Positioner
 from markovgps.drivers.trimble_records import RawMeasurementEpoch
 
 RTKLIB_OPTIONS = "pos1-navsys=1\npos1-elmask=15\npos1-ionoopt=brdc\npos1-tropopt=saas\n"
+# the L1/L2 ionosphere-free option against RTKLIB's (C1 + P2, no TGD, no ionosphere model)
+RTKLIB_IONO_FREE_OPTIONS = RTKLIB_OPTIONS.replace("brdc", "dual-freq") + "pos1-frequency=l1+l2\n"
 TARGET_FILES = ("c", "e", "ce", "ee")
 DOPPLER_FILES = ("ce", "ee")
 
@@ -100,12 +106,14 @@ def data_dir() -> Path:
     return root / "real" / "trimble-rt17"
 
 
-def run_rtklib(rt17: Path, day: str, workdir: Path, repeats: int = 1) -> RtklibRun:
+def run_rtklib(
+    rt17: Path, day: str, workdir: Path, repeats: int = 1, options: str = RTKLIB_OPTIONS
+) -> RtklibRun:
     """convbin then rnx2rtkp -p 0 on ``rt17`` (``day`` as yyyy/mm/dd); rnx2rtkp is timed
     (the fastest of ``repeats`` runs)."""
     obs, nav, pos = workdir / "x.obs", workdir / "x.nav", workdir / "x.pos"
     conf = workdir / "opts.conf"
-    conf.write_text(RTKLIB_OPTIONS)
+    conf.write_text(options)
     subprocess.run(
         ["convbin", "-r", "rt17", "-tr", day, "00:00:00", str(rt17), "-o", str(obs), "-n",
          str(nav)],
@@ -152,7 +160,7 @@ def time_key(posix_s: float) -> float:
     return round(posix_s, 1)
 
 
-def run_ours(rt17: Path, *, ephemerides_first: bool) -> OursRun:
+def run_ours(rt17: Path, *, ephemerides_first: bool, options: SppOptions | None = None) -> OursRun:
     """Our fixes of ``rt17``: as the daemon decodes the stream, or with the file's
     ephemerides and ION loaded before the first epoch (see the module)."""
     start = time.perf_counter()
@@ -165,7 +173,7 @@ def run_ours(rt17: Path, *, ephemerides_first: bool) -> OursRun:
     reports.extend(decoder.flush())
     # the positioner the decoder runs with spp="on", fed in the same order, so that the
     # core solutions (not only the Epochs) are at hand
-    positioner = Positioner(str(rt17), protocol="rt17-spp", date_hint=date_hint)
+    positioner = Positioner(str(rt17), protocol="rt17-spp", date_hint=date_hint, options=options)
     if ephemerides_first:
         for r in reports:
             if isinstance(r, GpsEphemeris | IonUtc):
@@ -241,6 +249,13 @@ def bench_file(name: str, rt17: Path, day: str, repeats: int) -> None:
     rms = speed_rms_mps(loaded)
     if rms is not None:
         print(f"{name}.file.doppler_speed_rms_mps: {rms:.4f}")
+    with tempfile.TemporaryDirectory(prefix="spp-bench-") as tmp:
+        rtk_if = run_rtklib(rt17, day, Path(tmp), options=RTKLIB_IONO_FREE_OPTIONS)
+    ours_if = run_ours(rt17, ephemerides_first=True, options=SppOptions(ionosphere_free=True))
+    cmp_if = compare(ours_if, rtk_if)
+    print(f"{name}.iono_free.solved_ours_rnx2rtkp: {len(ours_if.fixes)} {len(rtk_if.solutions)}")
+    print(f"{name}.iono_free.diff3d_median_m: {cmp_if.median_m:.4f}")
+    print(f"{name}.iono_free.diff3d_p95_m: {cmp_if.p95_m:.4f}")
     print(f"{name}.wall_ours_s: {loaded.wall_s:.4f}")
     print(f"{name}.wall_rnx2rtkp_s: {rtk.wall_s:.4f}")
     print(f"{name}.wall_ratio_ours_over_rnx2rtkp: {loaded.wall_s / rtk.wall_s:.2f}")
