@@ -51,7 +51,7 @@ from markovgps.core.errors import PositioningError
 from markovgps.core.frames import geodetic_to_ecef_scalar
 from markovgps.core.gnss.spp import SppOptions
 from markovgps.core.gnss.types import GpsEphemeris, IonUtc
-from markovgps.drivers.decoder import StreamDecoder, read_session_file
+from markovgps.drivers.decoder import Report, StreamDecoder
 from markovgps.drivers.positioning import ComputedFix, Positioner
 from markovgps.drivers.trimble_records import RawMeasurementEpoch
 
@@ -165,15 +165,10 @@ def run_ours(rt17: Path, *, ephemerides_first: bool, options: SppOptions | None 
     ephemerides and ION loaded before the first epoch (see the module)."""
     start = time.perf_counter()
     cpu0 = time.process_time()
-    date_hint, chunks = read_session_file(rt17)
-    decoder = StreamDecoder(str(rt17), date_hint, spp="off")
-    reports: list[object] = []
-    for data, rx_time_s in chunks:
-        reports.extend(decoder.feed(data, rx_time_s))
-    reports.extend(decoder.flush())
+    reports = _decoded(rt17)
     # the positioner the decoder runs with spp="on", fed in the same order, so that the
     # core solutions (not only the Epochs) are at hand
-    positioner = Positioner(str(rt17), protocol="rt17-spp", date_hint=date_hint, options=options)
+    positioner = Positioner(str(rt17), protocol="rt17-spp", options=options)
     if ephemerides_first:
         for r in reports:
             if isinstance(r, GpsEphemeris | IonUtc):
@@ -191,6 +186,12 @@ def run_ours(rt17: Path, *, ephemerides_first: bool, options: SppOptions | None 
     wall_s = time.perf_counter() - start
     cpu_s = time.process_time() - cpu0
     return OursRun(fixes, wall_s, epochs_in, dict(positioner.counters), cpu_s)
+
+
+def _decoded(rt17: Path) -> list[Report]:
+    """Every report of the RT17 file (a plain capture: its bytes, no receive times)."""
+    decoder = StreamDecoder(str(rt17), spp="off")
+    return [*decoder.feed(rt17.read_bytes()), *decoder.flush()]
 
 
 def _key(fix: ComputedFix) -> float:
@@ -274,12 +275,8 @@ def bench_file(name: str, rt17: Path, day: str, repeats: int) -> None:
 
 def _solve_only_s(rt17: Path) -> float:
     """Wall time of solving the file's epochs alone (decoding done before the clock)."""
-    date_hint, chunks = read_session_file(rt17)
-    decoder = StreamDecoder(str(rt17), date_hint, spp="off")
-    reports: list[object] = []
-    for data, rx_time_s in chunks:
-        reports.extend(decoder.feed(data, rx_time_s))
-    positioner = Positioner(str(rt17), date_hint=date_hint)
+    reports = _decoded(rt17)
+    positioner = Positioner(str(rt17))
     for r in reports:
         if isinstance(r, GpsEphemeris | IonUtc):
             positioner.feed(r)

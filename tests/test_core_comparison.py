@@ -9,8 +9,8 @@ import sys
 import numpy as np
 
 from markovgps.core.chi2 import chi2_cdf, chi2_quantile
-from markovgps.core.comparison import AXES, FILTERS, SCENARIOS, compare
 from markovgps.core.measurement import GstScaler
+from markovgps.core.studies.comparison import AXES, FILTERS, SCENARIOS, compare
 
 
 def test_quasi_static_comparison_is_honest() -> None:
@@ -51,7 +51,15 @@ def test_the_papers_velocity_model_gains_nothing_for_a_vehicle() -> None:
 
 def test_simulate_cli_json_schema() -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "markovgps.daemon.cli", "simulate", "--seeds", "2", "--json"],
+        [
+            sys.executable,
+            "-m",
+            "markovgps.daemon.commands.cli",
+            "simulate",
+            "--seeds",
+            "2",
+            "--json",
+        ],
         capture_output=True,
         text=True,
         check=True,

@@ -32,7 +32,7 @@ from markovgps.core.gnss.ephemeris import (
     toe_gps_s,
 )
 from markovgps.core.gnss.types import GpsEphemeris
-from markovgps.drivers.decoder import StreamDecoder, read_session_file
+from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.gpstime import GPS_EPOCH_UNIX_S
 
 _TRACE = re.compile(
@@ -42,12 +42,8 @@ _TRACE = re.compile(
 
 
 def _ephemerides(path: Path) -> list[GpsEphemeris]:
-    hint, chunks = read_session_file(path)
-    decoder = StreamDecoder(str(path), hint, spp="off")
-    out: list[object] = []
-    for data, rx in chunks:
-        out += decoder.feed(data, rx)
-    return [r for r in out if isinstance(r, GpsEphemeris)]
+    decoder = StreamDecoder(str(path), spp="off")
+    return [r for r in decoder.feed(path.read_bytes()) if isinstance(r, GpsEphemeris)]
 
 
 def _rtklib_satellites(tmp_path: Path, rt17: Path) -> list[tuple[int, float, np.ndarray, float]]:

@@ -17,8 +17,8 @@ from rt17_data import rt17_file
 
 from markovgps.core.errors import PositioningError
 from markovgps.core.gnss.types import ObservationEpoch
-from markovgps.daemon.cli import main
-from markovgps.drivers.decoder import StreamDecoder, read_session_file
+from markovgps.daemon.commands.cli import main
+from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
 from markovgps.drivers.positioning import Positioner
 from markovgps.drivers.sky import Sky
@@ -30,12 +30,9 @@ M_PER_DEG = 111_320.0
 
 def _reports(spp: str) -> tuple[StreamDecoder, list[object]]:
     path = rt17_file("rt17e_20140706.rt17")
-    hint, chunks = read_session_file(path)
-    decoder = StreamDecoder(str(path), hint, spp=spp)
-    out: list[object] = []
-    for data, rx in chunks:
-        out += decoder.feed(data, rx)
-    return decoder, out + decoder.flush()
+    decoder = StreamDecoder(str(path), spp=spp)  # a plain capture: the bytes, no times
+    out: list[object] = [*decoder.feed(path.read_bytes()), *decoder.flush()]
+    return decoder, out
 
 
 def test_the_decoder_computes_fixes_for_a_stream_without_positions() -> None:

@@ -1,7 +1,7 @@
 """NMEA-0183 sentences built from a (smoothed) fix, for NMEA-only consumers.
 
 :func:`fix_sentences` writes GGA, RMC and, when an uncertainty is known, GST for one epoch
-(a filtered epoch, as for :func:`markovgps.daemon.gpsd_json.tpv_object`), with the sentence
+(a filtered epoch, as for :func:`markovgps.daemon.service.gpsd_json.tpv_object`), with the sentence
 writers of :mod:`markovgps.drivers.nmea_out`.
 """
 
@@ -9,10 +9,9 @@ from __future__ import annotations
 
 import math
 
+from markovgps.daemon.tracking.fix import FixUncertainty
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
 from markovgps.drivers.nmea_out import gga_sentence, gst_sentence, rmc_sentence
-
-from .gpsd_json import FixUncertainty
 
 _GGA_QUALITY = {
     FixStatus.DGPS: 2,
@@ -39,9 +38,7 @@ def fix_sentences(epoch: Epoch, uncertainty: FixUncertainty | None = None) -> by
         return b""
     has_fix = epoch.has_position
     quality = _GGA_QUALITY.get(epoch.status, 1) if has_fix else 0
-    alt_msl = epoch.alt_msl_m
-    if alt_msl is None and epoch.alt_hae_m is not None and epoch.geoid_sep_m is not None:
-        alt_msl = epoch.alt_hae_m - epoch.geoid_sep_m
+    _, alt_msl, _ = epoch.heights_m()
     lat = epoch.lat_deg if has_fix else None
     lon = epoch.lon_deg if has_fix else None
     out = gga_sentence(
