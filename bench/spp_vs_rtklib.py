@@ -12,13 +12,17 @@ Ours runs in this process on the RT17 file itself, two ways:
 * ``file``: the file's ephemerides and ION first, then every measurement epoch (what
   rnx2rtkp does with a navigation file): the like-for-like comparison.
 
+The L1/L2 ionosphere-free option is compared with rnx2rtkp's (``pos1-ionoopt=dual-freq``,
+``pos1-frequency=l1+l2``) the same way, with the file's ephemerides first.
+
 Epochs are matched by their UTC time (ours: the receive time corrected by the solved
 clock bias, as rnx2rtkp's). Printed per file (``name: value``): epochs solved by each,
 median/p95/max 3-D difference (m), RAIM exclusions, for the static files with L1 Doppler
 the RMS of our 3-D Doppler speed (m/s), wall times (ours: reading, decoding and
 solving in this process; rnx2rtkp: its process, reading the RINEX included; convbin is
-not counted; the fastest of ``--repeats`` runs each, since the machine is shared) and the
-per-epoch cost.
+not counted; the fastest of ``--repeats`` runs each, since the machine is shared), the CPU
+times likewise (ours: this process; rnx2rtkp: the child's user + system time), less
+disturbed by other load than wall time, and the per-epoch cost.
 
 Run: ``.venv/bin/python bench/spp_vs_rtklib.py [--data DIR] [--all]`` (``--all`` adds the
 2014-07-05 files, whose receiver clock is wrong: documented, not a target).
@@ -31,6 +35,7 @@ import calendar
 import contextlib
 import math
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -44,12 +49,15 @@ import numpy as np
 
 from markovgps.core.errors import PositioningError
 from markovgps.core.frames import geodetic_to_ecef_scalar
+from markovgps.core.gnss.spp import SppOptions
 from markovgps.core.gnss.types import GpsEphemeris, IonUtc
-from markovgps.drivers.decoder import StreamDecoder, read_session_file
+from markovgps.drivers.decoder import Report, StreamDecoder
 from markovgps.drivers.positioning import ComputedFix, Positioner
 from markovgps.drivers.trimble_records import RawMeasurementEpoch
 
 RTKLIB_OPTIONS = "pos1-navsys=1\npos1-elmask=15\npos1-ionoopt=brdc\npos1-tropopt=saas\n"
+# the L1/L2 ionosphere-free option against RTKLIB's (C1 + P2, no TGD, no ionosphere model)
+RTKLIB_IONO_FREE_OPTIONS = RTKLIB_OPTIONS.replace("brdc", "dual-freq") + "pos1-frequency=l1+l2\n"
 TARGET_FILES = ("c", "e", "ce", "ee")
 DOPPLER_FILES = ("ce", "ee")
 
@@ -61,6 +69,7 @@ class RtklibRun:
     solutions: dict[float, tuple[float, float, float]]
     wall_s: float
     epochs_in: int
+    cpu_s: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,6 +80,7 @@ class OursRun:
     wall_s: float
     epochs_in: int
     counters: dict[str, int]
+    cpu_s: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,27 +106,36 @@ def data_dir() -> Path:
     return root / "real" / "trimble-rt17"
 
 
-def run_rtklib(rt17: Path, day: str, workdir: Path, repeats: int = 1) -> RtklibRun:
+def run_rtklib(
+    rt17: Path, day: str, workdir: Path, repeats: int = 1, options: str = RTKLIB_OPTIONS
+) -> RtklibRun:
     """convbin then rnx2rtkp -p 0 on ``rt17`` (``day`` as yyyy/mm/dd); rnx2rtkp is timed
     (the fastest of ``repeats`` runs)."""
     obs, nav, pos = workdir / "x.obs", workdir / "x.nav", workdir / "x.pos"
     conf = workdir / "opts.conf"
-    conf.write_text(RTKLIB_OPTIONS)
+    conf.write_text(options)
     subprocess.run(
         ["convbin", "-r", "rt17", "-tr", day, "00:00:00", str(rt17), "-o", str(obs), "-n",
          str(nav)],
         check=True, capture_output=True,
     )  # fmt: skip
-    wall_s = math.inf
+    wall_s = cpu_s = math.inf
     for _ in range(repeats):
+        cpu0 = _children_cpu_s()
         start = time.perf_counter()
         subprocess.run(
             ["rnx2rtkp", "-p", "0", "-u", "-k", str(conf), "-o", str(pos), str(obs), str(nav)],
             check=True, capture_output=True,
         )  # fmt: skip
         wall_s = min(wall_s, time.perf_counter() - start)
+        cpu_s = min(cpu_s, _children_cpu_s() - cpu0)
     epochs_in = sum(1 for line in obs.read_text().splitlines() if line.startswith(">"))
-    return RtklibRun(parse_pos(pos.read_text()), wall_s, epochs_in)
+    return RtklibRun(parse_pos(pos.read_text()), wall_s, epochs_in, cpu_s)
+
+
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def parse_pos(text: str) -> dict[float, tuple[float, float, float]]:
@@ -141,19 +160,15 @@ def time_key(posix_s: float) -> float:
     return round(posix_s, 1)
 
 
-def run_ours(rt17: Path, *, ephemerides_first: bool) -> OursRun:
+def run_ours(rt17: Path, *, ephemerides_first: bool, options: SppOptions | None = None) -> OursRun:
     """Our fixes of ``rt17``: as the daemon decodes the stream, or with the file's
     ephemerides and ION loaded before the first epoch (see the module)."""
     start = time.perf_counter()
-    date_hint, chunks = read_session_file(rt17)
-    decoder = StreamDecoder(str(rt17), date_hint, spp="off")
-    reports: list[object] = []
-    for data, rx_time_s in chunks:
-        reports.extend(decoder.feed(data, rx_time_s))
-    reports.extend(decoder.flush())
+    cpu0 = time.process_time()
+    reports = _decoded(rt17)
     # the positioner the decoder runs with spp="on", fed in the same order, so that the
     # core solutions (not only the Epochs) are at hand
-    positioner = Positioner(str(rt17), protocol="rt17-spp", date_hint=date_hint)
+    positioner = Positioner(str(rt17), protocol="rt17-spp", options=options)
     if ephemerides_first:
         for r in reports:
             if isinstance(r, GpsEphemeris | IonUtc):
@@ -169,7 +184,14 @@ def run_ours(rt17: Path, *, ephemerides_first: bool) -> OursRun:
         if fix is not None:
             fixes[_key(fix)] = fix
     wall_s = time.perf_counter() - start
-    return OursRun(fixes, wall_s, epochs_in, dict(positioner.counters))
+    cpu_s = time.process_time() - cpu0
+    return OursRun(fixes, wall_s, epochs_in, dict(positioner.counters), cpu_s)
+
+
+def _decoded(rt17: Path) -> list[Report]:
+    """Every report of the RT17 file (a plain capture: its bytes, no receive times)."""
+    decoder = StreamDecoder(str(rt17), spp="off")
+    return [*decoder.feed(rt17.read_bytes()), *decoder.flush()]
 
 
 def _key(fix: ComputedFix) -> float:
@@ -210,9 +232,8 @@ def bench_file(name: str, rt17: Path, day: str, repeats: int) -> None:
     with tempfile.TemporaryDirectory(prefix="spp-bench-") as tmp:
         rtk = run_rtklib(rt17, day, Path(tmp), repeats)
     stream = run_ours(rt17, ephemerides_first=False)
-    loaded = min(
-        (run_ours(rt17, ephemerides_first=True) for _ in range(repeats)), key=lambda r: r.wall_s
-    )
+    runs = [run_ours(rt17, ephemerides_first=True) for _ in range(repeats)]
+    loaded = min(runs, key=lambda r: r.wall_s)
     print(f"{name}.epochs_in: {rtk.epochs_in}")
     print(f"{name}.rnx2rtkp_solved: {len(rtk.solutions)}")
     for label, ours in (("file", loaded), ("stream", stream)):
@@ -229,9 +250,20 @@ def bench_file(name: str, rt17: Path, day: str, repeats: int) -> None:
     rms = speed_rms_mps(loaded)
     if rms is not None:
         print(f"{name}.file.doppler_speed_rms_mps: {rms:.4f}")
+    with tempfile.TemporaryDirectory(prefix="spp-bench-") as tmp:
+        rtk_if = run_rtklib(rt17, day, Path(tmp), options=RTKLIB_IONO_FREE_OPTIONS)
+    ours_if = run_ours(rt17, ephemerides_first=True, options=SppOptions(ionosphere_free=True))
+    cmp_if = compare(ours_if, rtk_if)
+    print(f"{name}.iono_free.solved_ours_rnx2rtkp: {len(ours_if.fixes)} {len(rtk_if.solutions)}")
+    print(f"{name}.iono_free.diff3d_median_m: {cmp_if.median_m:.4f}")
+    print(f"{name}.iono_free.diff3d_p95_m: {cmp_if.p95_m:.4f}")
     print(f"{name}.wall_ours_s: {loaded.wall_s:.4f}")
     print(f"{name}.wall_rnx2rtkp_s: {rtk.wall_s:.4f}")
     print(f"{name}.wall_ratio_ours_over_rnx2rtkp: {loaded.wall_s / rtk.wall_s:.2f}")
+    fastest_cpu_s = min(r.cpu_s for r in runs)
+    print(f"{name}.cpu_ours_s: {fastest_cpu_s:.4f}")
+    print(f"{name}.cpu_rnx2rtkp_s: {rtk.cpu_s:.4f}")
+    print(f"{name}.cpu_ratio_ours_over_rnx2rtkp: {fastest_cpu_s / max(rtk.cpu_s, 1e-6):.2f}")
     ours_per_epoch = loaded.wall_s / max(len(loaded.fixes), 1)
     rtk_per_epoch = rtk.wall_s / max(len(rtk.solutions), 1)
     print(f"{name}.per_epoch_ours_ms: {1e3 * ours_per_epoch:.3f}")
@@ -243,12 +275,8 @@ def bench_file(name: str, rt17: Path, day: str, repeats: int) -> None:
 
 def _solve_only_s(rt17: Path) -> float:
     """Wall time of solving the file's epochs alone (decoding done before the clock)."""
-    date_hint, chunks = read_session_file(rt17)
-    decoder = StreamDecoder(str(rt17), date_hint, spp="off")
-    reports: list[object] = []
-    for data, rx_time_s in chunks:
-        reports.extend(decoder.feed(data, rx_time_s))
-    positioner = Positioner(str(rt17), date_hint=date_hint)
+    reports = _decoded(rt17)
+    positioner = Positioner(str(rt17))
     for r in reports:
         if isinstance(r, GpsEphemeris | IonUtc):
             positioner.feed(r)

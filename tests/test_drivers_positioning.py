@@ -7,6 +7,7 @@ near it (within 5 sigma of their own covariance, and the SPP scatter of a few me
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from datetime import date
@@ -16,8 +17,8 @@ from rt17_data import rt17_file
 
 from markovgps.core.errors import PositioningError
 from markovgps.core.gnss.types import ObservationEpoch
-from markovgps.daemon.cli import main
-from markovgps.drivers.decoder import StreamDecoder, read_session_file
+from markovgps.daemon.commands.cli import main
+from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
 from markovgps.drivers.positioning import Positioner
 from markovgps.drivers.sky import Sky
@@ -29,12 +30,9 @@ M_PER_DEG = 111_320.0
 
 def _reports(spp: str) -> tuple[StreamDecoder, list[object]]:
     path = rt17_file("rt17e_20140706.rt17")
-    hint, chunks = read_session_file(path)
-    decoder = StreamDecoder(str(path), hint, spp=spp)
-    out: list[object] = []
-    for data, rx in chunks:
-        out += decoder.feed(data, rx)
-    return decoder, out + decoder.flush()
+    decoder = StreamDecoder(str(path), spp=spp)  # a plain capture: the bytes, no times
+    out: list[object] = [*decoder.feed(path.read_bytes()), *decoder.flush()]
+    return decoder, out
 
 
 def test_the_decoder_computes_fixes_for_a_stream_without_positions() -> None:
@@ -100,3 +98,24 @@ def test_decode_spp_prints_tpv_and_sky(capsys: pytest.CaptureFixture[str]) -> No
     assert all(sat["used"] for sat in skies[0]["satellites"])  # type: ignore[attr-defined]
     assert main(["decode", str(path)]) == 0
     assert capsys.readouterr().out == ""  # without --spp: no position record, nothing
+
+
+def test_bad_measurements_are_counted_not_raised() -> None:
+    _, reports = _reports("off")
+    positioner = Positioner("x")
+    for r in reports:
+        if not isinstance(r, RawMeasurementEpoch):
+            positioner.feed(r)
+    raw = next(r for r in reports if isinstance(r, RawMeasurementEpoch))
+    broken = dataclasses.replace(
+        raw,
+        measurements=tuple(
+            dataclasses.replace(m, l1_pseudorange_m=math.nan) for m in raw.measurements
+        ),
+    )
+    assert positioner.feed(broken) is None
+    assert positioner.counters["unsolved"] == 1
+    obs = positioner.observation_epoch(raw)
+    # C/A on L1 (FLAGS2 bit 0 clear in this file) is C1; the Doppler keeps RT17's sign
+    assert all(s.c1_m is not None and s.p1_m is None for s in obs.satellites)
+    assert [s.d1_hz for s in obs.satellites] == [m.l1_doppler_hz for m in raw.measurements]
