@@ -16,6 +16,11 @@ instead). Members only gpsd's own models give (ep* from DOPs, ``ept``, ``eps``/`
 or magnetic model) are left out. A GST object follows the TPV of an epoch with GST sigmas and
 a SKY object each satellite view, in gpsd's order. With ``--counters`` the decoder's counters
 are written to stderr at the end.
+
+``--spp`` computes positions from a Data Collector stream's raw measurements (RT17 record 17
+with the stream's 0x55 ephemerides and ION, :mod:`markovgps.drivers.positioning`): one TPV per
+computed epoch, whose ``epx``/``epy``/``epv``/``eph`` come from the solution's covariance,
+then a SKY of the satellites used. Without ``--spp`` nothing is computed.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from typing import TextIO
 
 from markovgps.core.errors import MarkovGpsError
 from markovgps.daemon.service import gpsd_json
-from markovgps.daemon.tracking.fix import SmoothedFix
+from markovgps.daemon.tracking.fix import FixUncertainty, SmoothedFix
 from markovgps.daemon.tracking.session import open_session
 from markovgps.daemon.tracking.stream import FixStream
 from markovgps.drivers.epoch import Epoch
@@ -50,12 +55,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--counters", action="store_true", help="write the decoder's counters to stderr"
     )
+    parser.add_argument(
+        "--spp",
+        action="store_true",
+        help="compute positions from raw measurements (Trimble RT17 with its ephemerides)",
+    )
 
 
 def tpv_as_received(epoch: Epoch) -> dict[str, object]:
-    """gpsd's TPV for ``epoch`` without the members only gpsd's models give (module docstring)."""
+    """gpsd's TPV for ``epoch`` without the members only gpsd's models give (module docstring).
+
+    A computed fix (one with ``position_cov_enu_m2``) has its ep* members from its covariance.
+    """
+    cov = epoch.position_cov_enu_m2
     sigmas = epoch.sigmas
-    uncertainty = None if sigmas is None else gpsd_json.uncertainty_from_sigmas(sigmas)
+    uncertainty: FixUncertainty | None = None
+    if cov is not None:
+        uncertainty = FixUncertainty(
+            sigma_e_m=cov[0][0] ** 0.5,
+            sigma_n_m=cov[1][1] ** 0.5,
+            sigma_u_m=cov[2][2] ** 0.5,
+            cov_en_m2=cov[0][1],
+        )
+    elif sigmas is not None:
+        uncertainty = gpsd_json.uncertainty_from_sigmas(sigmas)
     tpv = gpsd_json.tpv_object(epoch, uncertainty=uncertainty)
     for name in _MODEL_MEMBERS if uncertainty is not None else _MODEL_MEMBERS + _DOP_MEMBERS:
         tpv.pop(name, None)
@@ -70,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"markovgps decode: {path}: no such file", file=sys.stderr)
         return 2
     stream = FixStream(open_session(str(path)))
+    stream.decoder.spp = "on" if args.spp else "off"
     try:
         stream.open()
     except MarkovGpsError as exc:
@@ -87,6 +111,8 @@ def run(args: argparse.Namespace) -> int:
                 out.write(gpsd_json.dumps(sky) + "\n")
     if args.counters:
         print(stream.decoder_counters, file=sys.stderr)
+        if args.spp:
+            print(dict(stream.decoder.positioner.counters), file=sys.stderr)
     return 0
 
 

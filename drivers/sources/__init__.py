@@ -84,10 +84,17 @@ def _gpsd(device: DeviceUri, options: OpenOptions) -> EpochSource:
     return GpsdSource(settings, backoff=options.backoff, on_state=options.on_state)
 
 
-def _replay(device: DeviceUri, options: OpenOptions) -> ByteSource:
+def _replay(device: DeviceUri, options: OpenOptions) -> ByteSource | EpochSource:
+    from markovgps.drivers.rinex.text import is_rinex_observation
+
+    settings = cast(ReplaySettings, device.settings)
+    if settings.nav_path is not None or is_rinex_observation(settings.path):
+        from markovgps.drivers.rinex.session import RinexSource  # the reader: only for RINEX
+
+        return RinexSource(settings)
     from .replay import ReplaySource
 
-    return ReplaySource(cast(ReplaySettings, device.settings))
+    return ReplaySource(settings)
 
 
 def _sim(device: DeviceUri, options: OpenOptions) -> ByteSource:
