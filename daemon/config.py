@@ -340,10 +340,11 @@ class ErrorAxisConfig:
     * slow, always present: the second-order Gauss-Markov process of MODEL.md section 2,
       rate ``beta_per_s`` (1/s) and standard deviation ``sigma_u_m`` (m); autocovariance
       ``sigma_u^2 exp(-beta t) (1 + beta t)``;
-    * fast, optional: a first-order Gauss-Markov process of correlation time ``fast_tau_s``
-      (s) and standard deviation ``fast_sigma_m`` (m); autocovariance
-      ``fast_sigma^2 exp(-t / fast_tau)``. Both keys or neither; ``fast_tau_s`` shorter
-      than the slow part's correlation time ``2.146 / beta``;
+    * fast, optional: a Gauss-Markov process of 1/e correlation time ``fast_tau_s`` (s) and
+      standard deviation ``fast_sigma_m`` (m), of order ``fast_order``: 1 (GM1, autocovariance
+      ``fast_sigma^2 exp(-t / fast_tau)``) or 2 (GM2 of rate ``2.146 / fast_tau``,
+      ``fast_sigma^2 exp(-b t) (1 + b t)``). Both ``fast_tau_s`` and ``fast_sigma_m`` or
+      neither; ``fast_tau_s`` shorter than the slow part's correlation time ``2.146 / beta``;
     * steps, optional: occasional jumps of the error (a satellite-set change), of 1-sigma
       size ``step_sigma_m`` (m) every ``step_interval_s`` (s) on average. As a random walk
       the steps diffuse at ``step_sigma^2 / step_interval`` (m^2/s); ``step_sigma_m`` alone
@@ -357,6 +358,7 @@ class ErrorAxisConfig:
     sigma_u_m: float = field(default=1.5, metadata=checks(_NON_NEGATIVE))
     fast_tau_s: float | None = field(default=None, metadata=checks(_POSITIVE))
     fast_sigma_m: float | None = field(default=None, metadata=checks(_NON_NEGATIVE))
+    fast_order: int = field(default=1, metadata=checks(range_check(1, 2)))
     step_sigma_m: float | None = field(default=None, metadata=checks(_NON_NEGATIVE))
     step_interval_s: float | None = field(default=None, metadata=checks(_POSITIVE))
 

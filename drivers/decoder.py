@@ -20,6 +20,8 @@ stream, or a receiver that went quiet). ``on_frame``, when set, is called with e
 
 from __future__ import annotations
 
+import gzip
+import io
 import logging
 import os
 import struct
@@ -36,8 +38,11 @@ from .epoch import Discards
 from .framing import Frame, Framer
 from .gpsd_log import parse_date_comment, parse_gpsd_log
 from .nmea import parse_sentence, sentence_address
-from .recording import looks_like_recording, read_recording
+from .recording import RecordingReader, looks_like_recording
 from .tsip import TsipDecoder
+
+#: The first two bytes of a gzip file (RFC 1952).
+GZIP_MAGIC = b"\x1f\x8b"
 
 log = logging.getLogger(__name__)
 
@@ -194,8 +199,10 @@ def read_session_file(
     to :meth:`StreamDecoder.feed` as a live source's would.
     """
     data = Path(path).read_bytes()
+    if data[:2] == GZIP_MAGIC:  # a gzip file (e.g. the real recordings), read in place
+        data = gzip.decompress(data)
     if looks_like_recording(data[:32]):
-        _, chunks = read_recording(path)
+        chunks = list(RecordingReader(io.BytesIO(data)))
         return None, iter([(chunk.data, chunk.rx_time_s) for chunk in chunks])
     log = parse_gpsd_log(data)
     return log.date_hint, iter([(log.body, None)])

@@ -94,12 +94,13 @@ def test_error_components_are_read_with_their_units(tmp_path: Path) -> None:
         write(
             tmp_path,
             "[filter.error.east]\nbeta_per_s = 5e-4\nsigma_u_m = 1.2\nfast_tau_s = 60\n"
-            "fast_sigma_m = 0.7\nstep_sigma_m = 0.8\nstep_interval_s = 1200\n",
+            "fast_sigma_m = 0.7\nstep_sigma_m = 0.8\nstep_interval_s = 1200\nfast_order = 2\n",
         )
     )
     east = cfg.filter.error.east
     assert (east.fast_tau_s, east.fast_sigma_m, east.step_sigma_m) == (60.0, 0.7, 0.8)
     assert east.has_fast and not cfg.filter.error.north.has_fast
+    assert (east.fast_order, cfg.filter.error.north.fast_order) == (2, 1)
     assert east.step_diffusion_m2_per_s == pytest.approx(0.8**2 / 1200, rel=1e-15)
     assert cfg.filter.error.north.step_diffusion_m2_per_s is None
     assert DEFAULTS.filter.error.up.fast_tau_s is None  # the defaults: the paper's one GM2
@@ -308,6 +309,7 @@ def test_remote_bind_needs_allow_remote(tmp_path: Path) -> None:
             ">= 0",
         ),
         ("[filter.error.up]\nstep_sigma_m = -0.1\n", "filter.error.up.step_sigma_m", ">= 0"),
+        ("[filter.error.up]\nfast_order = 3\n", "filter.error.up.fast_order", "[1, 2]"),
         (
             "[filter.error.north]\nstep_sigma_m = 1\nstep_interval_s = 0\n",
             "filter.error.north.step_interval_s",
