@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from .errors import ModelError
+from .errors import ModelError, TooShortError
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -113,12 +113,15 @@ def fit_ar_orders(y: FloatArray, valid: BoolArray | None = None, max_order: int 
     ok = np.isfinite(y) if valid is None else np.asarray(valid, dtype=bool) & np.isfinite(y)
     y = np.where(ok, y, 0.0)
     if y.size <= max_order:
-        raise ModelError(f"series of {y.size} samples is too short for AR({max_order})")
+        raise TooShortError(
+            f"series of {y.size} samples is too short for AR({max_order})", max_order
+        )
     r, n_rows = _triangular_factor(y, ok, max_order)
     if n_rows < 10 * (max_order + 1):
-        raise ModelError(
+        raise TooShortError(
             f"only {n_rows} complete windows of {max_order + 1} samples; need "
-            f"{10 * (max_order + 1)} for AR fits up to order {max_order}"
+            f"{10 * (max_order + 1)} for AR fits up to order {max_order}",
+            max_order,
         )
     last = r[:, -1]
     # RSS of y_t on the first n lag columns = sum of squares of last[n:] (Q-coordinates).

@@ -11,7 +11,10 @@ Steps, all pure computation:
    per-coordinate ECEF median, which also drops gross outliers as missing) and expresses
    every fix as east/north/up at the reference (or ECEF x/y/z, the paper's axes).
 3. :func:`calibrate_axis` fits the second-order Gauss-Markov model
-   (:mod:`.gauss_markov_fit`) and scans AR(1..n_max) (:mod:`.ar_models`) on one axis.
+   (:mod:`.gauss_markov_fit`) and scans AR(1..n_max) (:mod:`.ar_models`) on one axis: the
+   paper's analysis.
+4. :func:`calibrate_session` adds, per axis, the multi-scale fit on the structure function
+   (:mod:`.error_structure`: single GM2 against slow GM2 + fast GM1/GM2, with the steps).
 
 AR sampling period. White noise of sigma_v turns the sampled second-order process into an
 ARMA process whose AR approximation needs many orders once sigma_v^2 is not small against
@@ -43,6 +46,7 @@ from .ar_models import (
     fit_ar_orders,
     fpe_knee,
 )
+from .error_structure import MultiScaleFit, fit_error_structure
 from .errors import ModelError
 from .frames import LocalFrame, ecef_to_geodetic, geodetic_to_ecef
 from .gauss_markov_fit import (
@@ -310,6 +314,7 @@ class SessionCalibration:
 
     errors: ErrorSeries
     axes: tuple[AxisCalibration, ...]
+    structure: tuple[MultiScaleFit, ...] = ()  # per axis; empty when not asked for
 
     @property
     def epochs(self) -> int:
@@ -332,10 +337,13 @@ def calibrate_session(
     ar_period_s: float | None = None,
     ci_level: float = 0.95,
     on_axis: Callable[[int, str], None] | None = None,
+    multiscale: bool = True,
 ) -> SessionCalibration:
-    """:func:`calibrate_axis` on each axis of ``errors``; ``on_axis(i, name)`` before each."""
+    """:func:`calibrate_axis` on each axis of ``errors`` (and, with ``multiscale``,
+    :func:`~.error_structure.fit_error_structure`); ``on_axis(i, name)`` before each."""
     grid = errors.grid
     results = []
+    structure = []
     for i, name in enumerate(errors.axes):
         if on_axis is not None:
             on_axis(i, name)
@@ -351,4 +359,8 @@ def calibrate_session(
                 ci_level=ci_level,
             )
         )
-    return SessionCalibration(errors=errors, axes=tuple(results))
+        if multiscale:
+            structure.append(
+                fit_error_structure(grid.values[:, i], grid.valid, grid.dt_s, ci_level)
+            )
+    return SessionCalibration(errors=errors, axes=tuple(results), structure=tuple(structure))

@@ -16,6 +16,15 @@ class ModelError(MarkovGpsError, ValueError):
     """Model parameters outside their domain (a negative sigma, a zero beta, ...)."""
 
 
+class TooShortError(ModelError):
+    """A series too short for the fit asked of it; ``max_order`` is the AR order that asked
+    (None when the order is not the cause), so that a caller can say which setting to lower."""
+
+    def __init__(self, message: str, max_order: int | None = None) -> None:
+        super().__init__(message)
+        self.max_order = max_order
+
+
 class ConfigError(MarkovGpsError):
     """A configuration file or value is invalid (names the file, key and reason)."""
 

@@ -69,6 +69,18 @@ FIT_RHO_END = 0.3
 VARIO_BETA_TAU = 0.1
 
 
+#: A confidence interval wider than this ratio (high / low) is not determined.
+MAX_CI_RATIO = 100.0
+
+
+def ci_determined(ci: tuple[float, float] | None) -> bool:
+    """True for a finite interval 0 < low <= high with high / low <= MAX_CI_RATIO."""
+    if ci is None:
+        return False
+    low, high = ci
+    return math.isfinite(low) and math.isfinite(high) and 0.0 < low <= high <= MAX_CI_RATIO * low
+
+
 @dataclass(frozen=True, slots=True)
 class GaussMarkovParams:
     """Fitted parameters of one axis: what a filter configuration needs."""

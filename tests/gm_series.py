@@ -123,3 +123,13 @@ def write_session_csv(path: str, times_s: FloatArray, enu_m: FloatArray) -> None
         header="time_s,lat_deg,lon_deg,alt_m",
         comments="",
     )
+
+
+def gm1_series(rng: np.random.Generator, n: int, tau_s: float, sigma_m: float) -> FloatArray:
+    """``n`` stationary samples (m, at 1 s) of a first-order Gauss-Markov process: the exact
+    AR(1) x_k = a x_(k-1) + sqrt(1 - a^2) sigma e_k, a = exp(-1 / tau), started stationary."""
+    a = float(np.exp(-1.0 / tau_s))
+    e = rng.standard_normal(n) * sigma_m * np.sqrt(1.0 - a * a)
+    e[0] = sigma_m * rng.standard_normal()
+    out: FloatArray = signal.lfilter([1.0], [1.0, -a], e)
+    return out
