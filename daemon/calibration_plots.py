@@ -3,7 +3,9 @@
 * ``order_selection.png``: FPE, AIC and residual variance against AR order (paper Figure 2);
 * ``poles.png``: the AR(10) poles of each axis with the unit circle (paper Figure 3);
 * ``autocorrelation.png``: the sample autocorrelation with the fitted model curve;
-* ``error_series.png``: the error series per axis.
+* ``error_series.png``: the error series per axis;
+* ``structure.png``: the structure function per axis with every model's fit (the chosen
+  one drawn thick), when the multi-scale fit ran.
 
 Each ``*_figure`` function returns a :class:`matplotlib.figure.Figure` (no pyplot state), so
 tests can inspect what was drawn before :func:`write_plots` saves it.
@@ -18,12 +20,14 @@ from typing import Any
 import numpy as np
 
 from markovgps.core.calibration import AxisCalibration, ErrorSeries, SessionCalibration
+from markovgps.core.error_structure import MultiScaleFit
 from markovgps.core.gauss_markov_fit import gm_correlation
 
 from .plotting import INSTALL_HINT, PlotsUnavailableError
 
 COLOURS = ("tab:blue", "tab:orange", "tab:green")
 FIGURE_NAMES = ("order_selection.png", "poles.png", "autocorrelation.png", "error_series.png")
+STRUCTURE_FIGURE = "structure.png"
 
 
 def _figure(width_in: float, height_in: float) -> Any:
@@ -117,6 +121,32 @@ def error_series_figure(errors: ErrorSeries) -> Any:
     return fig
 
 
+def structure_figure(names: Sequence[str], fits: Sequence[MultiScaleFit]) -> Any:
+    """Log-log structure function D(tau) of each axis, with the curve of every fitted model."""
+    fig = _figure(4.2 * len(fits), 4.2)
+    panels = fig.subplots(1, len(fits), squeeze=False)[0]
+    for panel, name, fit in zip(panels, names, fits, strict=True):
+        sf = fit.structure
+        panel.loglog(sf.lags_s, sf.d_m2, "ko", ms=4, label="sample")
+        tau = np.logspace(np.log10(sf.lags_s[0]), np.log10(sf.lags_s[-1]), 200)
+        for f in fit.fits:
+            chosen = f is fit.chosen
+            panel.loglog(
+                tau,
+                f.components.structure(tau),
+                "-" if chosen else "--",
+                lw=2.0 if chosen else 1.0,
+                label=f"{f.model}: AIC {f.aic:.0f}, rms log {f.rms_log:.2f}"
+                + (" (chosen)" if chosen else ""),
+            )
+        panel.set_xlabel("lag (s)")
+        panel.set_title(name)
+        panel.grid(True, which="both", alpha=0.3)
+        panel.legend(fontsize="x-small", loc="upper left")
+    panels[0].set_ylabel("D(tau) = E[(e(t+tau) - e(t))^2] (m^2)")
+    return fig
+
+
 def figures(result: SessionCalibration) -> dict[str, Any]:
     """File name -> figure, for every figure of the report."""
     drawn = (
@@ -125,7 +155,11 @@ def figures(result: SessionCalibration) -> dict[str, Any]:
         autocorrelation_figure(result.axes),
         error_series_figure(result.errors),
     )
-    return dict(zip(FIGURE_NAMES, drawn, strict=True))
+    out = dict(zip(FIGURE_NAMES, drawn, strict=True))
+    if result.structure:
+        names = [axis.name for axis in result.axes]
+        out[STRUCTURE_FIGURE] = structure_figure(names, result.structure)
+    return out
 
 
 def write_plots(result: SessionCalibration, directory: Path) -> list[Path]:

@@ -108,6 +108,7 @@ __all__ = [  # the API the daemon and the CLI use; the problem types are re-expo
     "resolve_config_path",
     "vehicle_model",
     "white_sigmas",
+    "with_error_axes",
     "with_error_models",
 ]
 
@@ -761,9 +762,17 @@ def with_error_models(
     source: ErrorSource = ErrorSource.CALIBRATED,
 ) -> Config:
     """``cfg`` with the error models (east, north, up) replaced, e.g. by a calibration."""
-    east, north, up = (
-        ErrorAxisConfig(beta_per_s=m.beta_per_s, sigma_u_m=m.sigma_u_m) for m in models
-    )
+    axes = [ErrorAxisConfig(beta_per_s=m.beta_per_s, sigma_u_m=m.sigma_u_m) for m in models]
+    return with_error_axes(cfg, axes, source)
+
+
+def with_error_axes(
+    cfg: Config,
+    axes: Sequence[ErrorAxisConfig],
+    source: ErrorSource = ErrorSource.CALIBRATED,
+) -> Config:
+    """``cfg`` with the error components of (east, north, up) replaced."""
+    east, north, up = axes
     error = replace(cfg.filter.error, source=source, east=east, north=north, up=up)
     return replace(cfg, filter=replace(cfg.filter, error=error))
 
