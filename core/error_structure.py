@@ -56,21 +56,29 @@ is least (it nests the single GM2, so it describes either case; S is regularised
 clipping its eigenvalues at EIG_FLOOR times the largest). S carries the correlation of
 neighbouring lags, so a single GM2 whose one realisation wanders at long lags is not taken
 for two components, as a plain residual criterion does. The multi-scale model of least AIC
-is chosen when it beats the single GM2 and all its parameters are determined; otherwise
-the single GM2. ``rms_log`` reports the plain misfit.
+is chosen when it beats the single GM2 by more than AIC_MARGIN_SD standard deviations of
+the chi-square itself, ``sqrt(2 dof)`` (S is a first-order Gaussian approximation, and on
+simulated single GM2 sessions a plain "lower AIC" took a wandering realisation for a second
+component in about one session in five, by 8-15), and all its parameters are determined;
+otherwise the single GM2. ``rms_log`` reports the plain misfit.
 
 Steps and the white-noise floor (:func:`measure_steps`). A normal step of the receiver is
 the size of the one-epoch increment exceeded by one in STEP_QUANTILE_TAIL epochs,
 ``s_1 = quantile_(0.999) |y_(t+1) - y_t|``. The configured white noise is floored at
-``s_1 / STEP_SIGMAS``: a normal step is then at most a STEP_SIGMAS-sigma event against R
-alone (never the 20 sigma that a 2-3 cm fitted white noise made of the receiver's steps).
-With STEP_SIGMAS = sqrt(12) the floor of a receiver whose output is quantised in steps of
-q (the MTK3339's NMEA, 0.0001 arc-minute = 0.185 m of latitude) is q / sqrt(12), the
-standard deviation of the quantisation error. The larger steps (satellite-set changes,
-smoothed by the receiver over a few epochs) are counted on increments over STEP_WINDOW_S:
-runs of increments beyond STEP_EXCESS_SIGMAS times the chosen model's sqrt(D(window)) (a
-Gaussian increment exceeds 5 sigma once in 1.7 million) are steps, one per run; their RMS
-is ``step_sigma_m`` and the present time over their number ``step_interval_s``.
+``s_1 / STEP_SIGMAS`` with ``STEP_SIGMAS = sqrt(2) z_(0.9995) = 4.65``: the white noise
+that would by itself make steps of that size as often (an increment of white noise of
+sigma_p has sigma sqrt(2) sigma_p). A receiver whose white noise is Gaussian keeps about
+its fitted value (the floor adds what the correlated parts put into one epoch's increment,
+D_corr(dt) / 2, in quadrature); one that moves in steps (the MTK3339's NMEA is
+quantised in 0.16-0.19 m, and the fit finds 1.5-2 cm of white noise) gets the R that makes
+its normal step a 0.999-quantile event rather than a 20-sigma one.
+
+The larger steps (satellite-set changes, smoothed by the receiver over a few epochs) are
+counted on increments over STEP_WINDOW_S: runs of increments beyond STEP_EXCESS_SIGMAS
+times the chosen model's sqrt(D(window)) (a Gaussian increment exceeds 5 sigma once in 1.7
+million), and beyond STEP_OVER_NORMAL normal steps s_1 (so that a quantised output's single
+quanta never count), are steps, one per run, its size the run's largest increment; their
+RMS is ``step_sigma_m`` and the present time over their number ``step_interval_s``.
 """
 
 from __future__ import annotations
@@ -93,16 +101,20 @@ BoolArray = npt.NDArray[np.bool_]
 LAGS_PER_DECADE = 8
 #: The longest lag, as a fraction of the session (beyond, fewer than 4 independent pairs).
 MAX_LAG_FRACTION = 0.25
-#: The white-noise floor: a normal 1 s step is at most this many sigma of R (sqrt(12)).
-STEP_SIGMAS = math.sqrt(12.0)
 #: A normal step is exceeded by one increment in this many (the 0.999 quantile).
 STEP_QUANTILE_TAIL = 1000
+#: The white-noise floor is the normal step over this: sqrt(2) z_(1 - 0.5 / tail) = 4.65.
+STEP_SIGMAS = math.sqrt(2.0) * NormalDist().inv_cdf(1.0 - 0.5 / STEP_QUANTILE_TAIL)
 #: Window of the increments on which larger steps are counted, s.
 STEP_WINDOW_S = 10.0
 #: An increment beyond this many model sigmas over the window is a step.
 STEP_EXCESS_SIGMAS = 5.0
 #: Eigenvalue floor of the lag covariance, relative to its largest eigenvalue.
 EIG_FLOOR = 1e-9
+#: ... and beyond this many normal (1-epoch) steps.
+STEP_OVER_NORMAL = 3.0
+#: The multi-scale model must lower the AIC by this many sqrt(2 dof) (module docstring).
+AIC_MARGIN_SD = 4.0
 #: Model names.
 SINGLE = "gm2"
 MULTI = "gm2+gm1"
@@ -496,11 +508,12 @@ def fit_error_structure(
             )
         )
     chosen = results[0]
+    bar = chosen.aic - AIC_MARGIN_SD * math.sqrt(2.0 * chosen.dof)
     for fit in sorted(results[1:], key=lambda f: f.aic):
-        if fit.aic < chosen.aic and fit.determined:
+        if fit.aic < bar and fit.determined:
             chosen = fit
             break
-        if fit.aic < chosen.aic:
+        if fit.aic < bar:
             warnings.append(
                 f"model {fit.model} fits better (AIC {fit.aic:.1f} against {chosen.aic:.1f}) "
                 "but not all its parameters are determined"
@@ -527,7 +540,8 @@ def measure_steps(
     if y.size > k:
         both_k = ok[k:] & ok[:-k]
         d = np.where(both_k, y[k:] - y[:-k], 0.0)
-        big = both_k & (np.abs(d) > STEP_EXCESS_SIGMAS * sigma)
+        threshold = max(STEP_EXCESS_SIGMAS * sigma, STEP_OVER_NORMAL * step_1s)
+        big = both_k & (np.abs(d) > threshold)
         # one step per run of exceeding windows: its largest increment
         edges = np.flatnonzero(np.diff(np.concatenate([[0], big.astype(np.int8), [0]])))
         for start, end in zip(edges[::2], edges[1::2], strict=True):

@@ -401,7 +401,7 @@ def format_structure(result: SessionCalibration) -> list[str]:
         lines.append(f"{axis.name:<6}{fit.chosen.model}{order}")
         lines.extend(f"        {_fmt_estimate(e)}" for e in fit.chosen.estimates)
     lines += [
-        "steps: normal = 0.999 quantile of |1-epoch increment|; white floor = normal / sqrt(12)",
+        "steps: normal = 0.999 quantile of |1-epoch increment|; white floor = normal / 4.65",
         f"{'axis':<6}{'normal m':>10}{'floor m':>9}{'steps':>7}{'window s':>10}{'sigma m':>9}"
         f"{'every s':>9}",
     ]
@@ -623,7 +623,7 @@ def write_config(
 ) -> None:
     """A complete daemon configuration: the defaults, the source ``session`` as the device,
     the fitted error components per axis, the white noise as ``measurement.sigma_p_m``
-    (never below the receiver's normal step / sqrt(12)), and the motion model ``motion``
+    (never below the receiver's normal step / 4.65), and the motion model ``motion``
     (by its name alone). Refuses to replace an existing ``path`` unless ``force``.
 
     Needs the east/north/up frame: the daemon filters in east/north/up.

@@ -130,6 +130,7 @@ def test_plots_are_drawn_from_the_data(
             "error_series.png",
             "order_selection.png",
             "poles.png",
+            "structure.png",
         ]
         pixels.append({name: mpl_image.imread(out_dir / name) for name in names})
     for name, image in pixels[0].items():
@@ -164,6 +165,15 @@ def test_figures_plot_the_fitted_numbers(session_csv: Path) -> None:
     series = calibration_plots.error_series_figure(result.errors)
     for i, panel in enumerate(series.axes):
         assert np.allclose(panel.lines[0].get_ydata(), result.errors.grid.values[:, i])
+    names = [axis.name for axis in result.axes]
+    structure = calibration_plots.structure_figure(names, result.structure)
+    for panel, fit in zip(structure.axes, result.structure, strict=True):
+        sample, *curves = panel.lines
+        assert np.allclose(sample.get_ydata(), fit.structure.d_m2)
+        assert len(curves) == len(fit.fits)
+        for curve, f in zip(curves, fit.fits, strict=True):
+            assert np.allclose(curve.get_ydata(), f.components.structure(curve.get_xdata()))
+            assert (curve.get_linewidth() == 2.0) == (f is fit.chosen)
 
 
 def test_missing_matplotlib_names_the_extra(
