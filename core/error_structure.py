@@ -280,6 +280,10 @@ def _lag_covariance(sf: StructureFunction, comp: ErrorComponents) -> FloatArray:
     off = n + 2 * int(sf.lags.max())
     r = comp.autocovariance(np.arange(off + 1, dtype=np.float64) * sf.dt_s)
     two_sided = np.concatenate([r[:0:-1], r])  # R(m) at index m + off, |m| <= off
+    # R of these models falls monotonically: beyond R < 1e-12 R(0) (plus the lags), c_ij
+    # and its square are below rounding, so the sums stop there
+    small = np.flatnonzero(np.abs(r[1:]) < 1e-12 * r[0])
+    reach = (int(small[0]) + 1 if small.size else off) + 2 * int(sf.lags.max())
     d_model = comp.structure(sf.lags_s)
     size = sf.lags.size
     cov = np.empty((size, size))
@@ -289,7 +293,7 @@ def _lag_covariance(sf: StructureFunction, comp: ErrorComponents) -> FloatArray:
         for j in range(i, size):
             kj = int(sf.lags[j])
             nj = n - kj
-            m0, m1 = 1 - ni, nj  # differences m apart: -ni < m < nj
+            m0, m1 = max(1 - ni, -reach), min(nj, reach)  # differences m apart: -ni < m < nj
 
             def at(shift: int, m0: int = m0, m1: int = m1) -> FloatArray:
                 out: FloatArray = two_sided[m0 + shift + off : m1 + shift + off]

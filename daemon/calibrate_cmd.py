@@ -95,7 +95,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         metavar="FILE",
         help="write a complete daemon configuration with the fitted error components "
-        "(east/north/up); an existing FILE is kept unless --force",
+        "(east/north/up: the multi-scale ones when they win, and the steps) and the white "
+        "noise as measurement.sigma_p_m, never below the normal 1-epoch step / 4.65; an "
+        "existing FILE is kept unless --force",
     )
     parser.add_argument(
         "--force", action="store_true", help="let --write-config replace an existing file"

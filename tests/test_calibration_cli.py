@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import io
 import json
 import math
@@ -237,3 +238,7 @@ def test_receiver_log_goes_through_the_stream_decoder(
     assert fixes[7][3] == pytest.approx(alt[7], abs=2e-3)  # msl + geoid separation
     status, out, _ = run_cli([str(log_path), "--json"], capsys)
     assert status == 0 and json.loads(out)["epochs"] == epochs
+    # a gzip-compressed log is read in place, to the same fixes
+    packed = tmp_path / "static.nmea.gz"
+    packed.write_bytes(gzip.compress(log_path.read_bytes()))
+    assert calibrate_cmd.load_fixes(str(packed)) == fixes
