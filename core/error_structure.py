@@ -107,12 +107,12 @@ STEP_QUANTILE_TAIL = 1000
 STEP_SIGMAS = math.sqrt(2.0) * NormalDist().inv_cdf(1.0 - 0.5 / STEP_QUANTILE_TAIL)
 #: Window of the increments on which larger steps are counted, s.
 STEP_WINDOW_S = 10.0
-#: An increment beyond this many model sigmas over the window is a step.
+#: An increment beyond this many model sigmas over the window is a step...
 STEP_EXCESS_SIGMAS = 5.0
-#: Eigenvalue floor of the lag covariance, relative to its largest eigenvalue.
-EIG_FLOOR = 1e-9
 #: ... and beyond this many normal (1-epoch) steps.
 STEP_OVER_NORMAL = 3.0
+#: Eigenvalue floor of the lag covariance, relative to its largest eigenvalue.
+EIG_FLOOR = 1e-9
 #: The multi-scale model must lower the AIC by this many sqrt(2 dof) (module docstring).
 AIC_MARGIN_SD = 4.0
 #: Model names.
@@ -150,7 +150,8 @@ class ErrorComponents:
     fast_order: int = 1  # 1: GM1, rate 1/fast_tau; 2: GM2, beta = X_1E / fast_tau
 
     def _fast_correlation(self, tau: FloatArray) -> FloatArray:
-        assert self.fast_tau_s is not None
+        if self.fast_tau_s is None:
+            return np.zeros_like(tau)
         if self.fast_order == 2:
             return gm_correlation(tau, X_1E / self.fast_tau_s)
         return np.asarray(np.exp(-np.abs(tau) / self.fast_tau_s), dtype=np.float64)
@@ -189,7 +190,7 @@ class Estimate:
 class StructureFit:
     """One model fitted to a structure function."""
 
-    model: str  # SINGLE or MULTI
+    model: str  # one of MODELS
     components: ErrorComponents
     estimates: tuple[Estimate, ...]
     chi2: float  # generalised chi-square against the common S (module docstring)
@@ -237,12 +238,6 @@ class MultiScaleFit:
     def single(self) -> StructureFit:
         """The single-GM2 fit."""
         return self.fits[0]
-
-    @property
-    def best_multi(self) -> StructureFit | None:
-        """The multi-scale fit of lowest AIC (None when none ran)."""
-        multis = self.fits[1:]
-        return min(multis, key=lambda f: f.aic) if multis else None
 
 
 def log_lags(samples: int, per_decade: int = LAGS_PER_DECADE) -> npt.NDArray[np.int64]:
