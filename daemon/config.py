@@ -33,7 +33,7 @@ import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import tomli_w
 
@@ -41,9 +41,7 @@ from markovgps.core.design import AxisDesign, BankDesign, VelocityModel
 from markovgps.core.errors import UriError
 from markovgps.core.measurement import GstScaler
 from markovgps.core.models import ErrorModel, VehicleModel
-from markovgps.drivers.sources import uri as device_uris
-
-from .toml_schema import (
+from markovgps.daemon.toml_schema import (
     CheckError,
     ConfigInvalidError,
     ConfigProblem,
@@ -57,9 +55,7 @@ from .toml_schema import (
     range_check,
     tables_of,
 )
-
-if TYPE_CHECKING:
-    from markovgps.core.kalman import KalmanBank
+from markovgps.drivers.sources import uri as device_uris
 
 __all__ = [  # the API the daemon and the CLI use; the problem types are re-exported
     "AXES",
@@ -99,7 +95,6 @@ __all__ = [  # the API the daemon and the CLI use; the problem types are re-expo
     "error_models",
     "gst_scaler",
     "is_loopback",
-    "kalman_bank",
     "load_config",
     "load_daemon_config",
     "overrides_from_args",
@@ -816,14 +811,3 @@ def gst_scaler(cfg: Config) -> GstScaler:
     """
     sigma_p_m, sigma_v_mps = white_sigmas(cfg)
     return GstScaler(sigma_p_m, sigma_v_mps, cfg.measurement.gst_reference_time_s)
-
-
-def kalman_bank(cfg: Config) -> KalmanBank:
-    """A fresh online filter for ``cfg``: :func:`bank_design`, the gate and the outage limit."""
-    from markovgps.core.kalman import KalmanBank  # scipy: off the path of check-config
-
-    return KalmanBank(
-        bank_design(cfg),
-        gate_probability=cfg.filter.gate_probability_or_none,
-        outage_limit_s=cfg.filter.outage_limit_s,
-    )

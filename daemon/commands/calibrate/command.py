@@ -24,12 +24,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
 from markovgps.core.errors import MarkovGpsError, ProtocolError, TooShortError
+from markovgps.drivers.epoch import Epoch
 
 if TYPE_CHECKING:  # the computation (scipy) is imported by run(), not by `markovgps --help`
     from markovgps.core.calibration import AxisCalibration, SessionCalibration
     from markovgps.core.error_structure import Estimate, MultiScaleFit, StructureFit
-
-    from .config import ErrorAxisConfig
+    from markovgps.daemon.config import ErrorAxisConfig
 
 log = logging.getLogger(__name__)
 
@@ -180,90 +180,53 @@ def _read_csv(path: Path) -> list[Fix]:
     return fixes
 
 
-def _fix_of(report: object) -> Fix | None:
+def _fix_of(epoch: Epoch) -> Fix | None:
     """(time_s, lat, lon, height) of an epoch with a position, a time and a height."""
-    if not getattr(report, "has_position", False):
+    height = epoch.height_m
+    if not epoch.has_position or epoch.time_s is None or height is None:
         return None
-    time_s = getattr(report, "time_s", None)
-    alt = getattr(report, "alt_hae_m", None)
-    msl, sep = getattr(report, "alt_msl_m", None), getattr(report, "geoid_sep_m", None)
-    if alt is None and msl is not None:
-        alt = msl + sep if sep is not None else msl
-    if time_s is None or alt is None:
-        return None
-    return (float(time_s), float(report.lat_deg), float(report.lon_deg), float(alt))  # type: ignore[attr-defined]
+    assert epoch.lat_deg is not None and epoch.lon_deg is not None
+    return (epoch.time_s, epoch.lat_deg, epoch.lon_deg, height)
 
 
-def _read_device(uri: str, duration_s: float | None) -> list[Fix]:
-    """Fixes from a live or replayed source, until it ends, ``duration_s`` or Ctrl-C."""
-    import time
+def _read_session(session: str, duration_s: float | None) -> list[Fix]:
+    """Fixes of a recorded file or a device URI through the tracking layer (no filter),
+    until the source ends, ``duration_s`` passes, or Ctrl-C."""
+    from markovgps.daemon.tracking.fix import SmoothedFix
+    from markovgps.daemon.tracking.session import open_session
+    from markovgps.daemon.tracking.stream import FixStream
 
-    from markovgps.core.errors import EndOfSourceError
-    from markovgps.drivers.decoder import StreamDecoder
-    from markovgps.drivers.sources import open_source
-    from markovgps.drivers.sources.base import Chunk
-
-    source = open_source(uri)
-    decoder = StreamDecoder(source.path)
-    reports: list[object] = []
-    deadline = None if duration_s is None else time.monotonic() + duration_s
-    source.open()
-    try:
-        while deadline is None or time.monotonic() < deadline:
-            try:
-                item = source.read(0.5)
-            except EndOfSourceError:
-                break
-            if isinstance(item, Chunk):
-                reports.extend(decoder.feed(item.data, item.rx_time_s))
-            elif item is not None:
-                reports.append(item)
-    except KeyboardInterrupt:
-        log.info("%s: stopped by Ctrl-C; calibrating what was read", uri)
-    finally:
-        source.close()
-    reports.extend(decoder.flush())
-    return [f for f in map(_fix_of, reports) if f is not None]
-
-
-def _decode_file(path: Path) -> list[Fix]:
-    """Fixes of a receiver log or one of our recordings, through the stream decoder."""
-    from markovgps.drivers.decoder import StreamDecoder, read_session_file
-
-    date_hint, chunks = read_session_file(path)
-    decoder = StreamDecoder(str(path), date_hint)
-    reports: list[object] = []
-    for data, rx_time_s in chunks:
-        reports.extend(decoder.feed(data, rx_time_s))
-    reports.extend(decoder.flush())
+    stream = FixStream(open_session(session))
+    stream.open()
     fixes: list[Fix] = []
-    undated = 0
-    for report in reports:
-        fix = _fix_of(report)
-        if fix is None:
-            undated += getattr(report, "has_position", False)
-            continue
-        fixes.append(fix)
-    if undated:
-        log.warning("%s: skipped %d fixes without a date/time or an altitude", path, undated)
+    unusable = 0
+    for output in stream.run(duration_s=duration_s):
+        if isinstance(output, SmoothedFix):
+            fix = _fix_of(output.raw)
+            if fix is not None:
+                fixes.append(fix)
+            else:
+                unusable += output.raw.has_position
+    if stream.interrupted:
+        log.info("%s: stopped by Ctrl-C; calibrating what was read", session)
+    if unusable:
+        log.warning("%s: skipped %d fixes without a date/time or an altitude", session, unusable)
     return fixes
 
 
 def load_fixes(session: str, duration_s: float | None = None) -> Sequence[Fix]:
     """The fixes (time_s, lat_deg, lon_deg, alt_m) of a session file or device URI.
 
-    A ``.csv`` file is read as CSV; other files go through
-    :class:`markovgps.drivers.decoder.StreamDecoder`; a device URI is read through its
-    source until it ends, ``duration_s`` passes, or Ctrl-C.
+    A ``.csv`` file is read as CSV; other files and device URIs go through the tracking
+    layer (:class:`markovgps.daemon.tracking.stream.FixStream`, no filter) until the source
+    ends, ``duration_s`` passes, or Ctrl-C.
     """
     path = Path(session)
-    if not path.is_file():
-        if ":" in session:  # a device URI: serial:, usb:, tcp://, gpsd://, replay:, sim:
-            return _read_device(session, duration_s)
+    if not path.is_file() and ":" not in session:
         raise ProtocolError(f"{session}: not a file (and not a device URI)")
-    if path.suffix.lower() == ".csv":
+    if path.is_file() and path.suffix.lower() == ".csv":
         return _read_csv(path)
-    return _decode_file(path)
+    return _read_session(session, duration_s)
 
 
 def _pair(values: tuple[float, float]) -> list[float]:
@@ -531,7 +494,9 @@ def run(args: argparse.Namespace) -> int:
         )
         if args.plots is not None:
             progress.show("plots")
-            from .calibration_plots import write_plots  # matplotlib is optional
+            from markovgps.daemon.commands.calibrate.plots import (
+                write_plots,  # matplotlib is optional
+            )
 
             for path in write_plots(result, args.plots):
                 log.info("wrote %s", path)
@@ -570,7 +535,7 @@ def _error_axis(axis: AxisCalibration, fit: MultiScaleFit | None) -> tuple[Error
     The chosen multi-scale components when the multi-scale model wins, else the paper's
     single-GM2 fit (as before); the steps' size and interval whenever steps were found.
     """
-    from .config import ErrorAxisConfig
+    from markovgps.daemon.config import ErrorAxisConfig
 
     gm = axis.gm
     if fit is None:
@@ -603,7 +568,7 @@ def _error_axis(axis: AxisCalibration, fit: MultiScaleFit | None) -> tuple[Error
 def _device_lines(session: str, default_uri: str) -> str:
     """The ``[device]`` uri of the written file: the device URI that was read; for a file, a
     commented choice (the daemon then opens the built-in default until one is made)."""
-    from .toml_schema import literal
+    from markovgps.daemon.toml_schema import literal
 
     path = Path(session)
     if not path.is_file():
@@ -632,7 +597,13 @@ def write_config(
     """
     from dataclasses import replace
 
-    from .config import DEFAULTS, MOTION_PRESETS, MotionModel, dump_config, with_error_axes
+    from markovgps.daemon.config import (
+        DEFAULTS,
+        MOTION_PRESETS,
+        MotionModel,
+        dump_config,
+        with_error_axes,
+    )
 
     if result.errors.frame != "enu":
         raise ProtocolError("--write-config needs the east/north/up frame (drop --frame ecef)")
@@ -660,7 +631,7 @@ def write_config(
         "# for what each one means.\n\n"
     )
     text = dump_config(cfg)
-    from .toml_schema import literal
+    from markovgps.daemon.toml_schema import literal
 
     default_uri = f"uri = {literal(cfg.device.uri)}\n"
     if default_uri not in text:  # pragma: no cover - dump_config's form changed
