@@ -63,7 +63,6 @@ __all__ = [  # the API the daemon and the CLI use; the problem types are re-expo
     "COMMAND_LINE",
     "DEFAULTS",
     "EX_CONFIG",
-    "GM2_CORRELATION_TIME_PER_BETA",
     "MOTION_PRESETS",
     "SYSTEM_CONFIG_PATH",
     "Config",
@@ -324,11 +323,6 @@ class MeasurementConfig:
     gst_reference_time_s: float = field(default=600.0, metadata=checks(_POSITIVE))
 
 
-#: The correlation time of a GM2 error, in units of 1/beta: its autocorrelation falls to 1/e
-#: at tau* = 2.146/beta (MODEL.md section 2).
-GM2_CORRELATION_TIME_PER_BETA = 2.146
-
-
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ErrorAxisConfig:
     """``[filter.error.<axis>]``: the receiver's position error on one axis, as components.
@@ -541,7 +535,7 @@ def _check_error_components(error: ErrorConfig, out: Problems) -> None:
                 f"{key}.{given} is set)",
                 "no value",
             )
-        slow_s = GM2_CORRELATION_TIME_PER_BETA / comp.beta_per_s
+        slow_s = ErrorModel(comp.beta_per_s, comp.sigma_u_m).tau_star_s  # 2.146 / beta
         if comp.fast_tau_s is not None and comp.fast_tau_s >= slow_s:
             out.add(
                 f"{key}.fast_tau_s",

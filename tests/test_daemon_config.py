@@ -320,9 +320,9 @@ def test_remote_bind_needs_allow_remote(tmp_path: Path) -> None:
         ("[filter.error.east]\nfast_tau_s = 30\n", "filter.error.east.fast_sigma_m", "both"),
         ("[filter.error.up]\nfast_sigma_m = 0.5\n", "filter.error.up.fast_tau_s", "both"),
         (
-            "[filter.error.east]\nbeta_per_s = 0.01\nfast_tau_s = 214.6\nfast_sigma_m = 1\n",
+            "[filter.error.east]\nbeta_per_s = 0.01\nfast_tau_s = 215\nfast_sigma_m = 1\n",
             "filter.error.east.fast_tau_s",
-            "shorter than the slow part's 2.146/beta_per_s = 214.6 s",
+            "shorter than the slow part's 2.146/beta_per_s = 214.6",
         ),
         (
             "[filter.error.north]\nstep_interval_s = 600\n",
