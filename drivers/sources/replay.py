@@ -25,6 +25,7 @@ passes), so times never run backwards. After the last pass ``read`` raises
 from __future__ import annotations
 
 import datetime as dt
+import gzip
 import logging
 import math
 from collections.abc import Iterator
@@ -85,7 +86,7 @@ class ReplaySource(ByteSource):
     def open(self) -> None:
         path = Path(self._settings.path)
         try:
-            with path.open("rb") as f:
+            with open_maybe_gzip(path) as f:
                 head = f.read(_HEADER_SCAN_BYTES)
         except OSError as err:
             raise DeviceError(f"replay {path}: {err}") from err
@@ -183,7 +184,7 @@ class ReplaySource(ByteSource):
         if self._file is not None:
             self._file.close()
         try:
-            self._file = open(self._settings.path, "rb")  # noqa: SIM115 -- closed by close()
+            self._file = open_maybe_gzip(Path(self._settings.path))  # closed by close()
         except OSError as err:
             raise DeviceError(f"replay {self._settings.path}: {err}") from err
         return self._file
@@ -208,6 +209,21 @@ class ReplaySource(ByteSource):
         for piece in _line_pieces(f, self._settings.chunk_bytes):
             sent += len(piece)
             yield Chunk(piece, start_s + sent / rate), len(piece) / rate
+
+
+#: The first two bytes of a gzip file (RFC 1952).
+GZIP_MAGIC = b"\x1f\x8b"
+
+
+def open_maybe_gzip(path: Path) -> BinaryIO:
+    """``path`` opened for reading bytes, decompressed on the fly when it is gzip (the real
+    recordings of the test data are ``.gz``, read in place)."""
+    f = path.open("rb")
+    if f.read(2) == GZIP_MAGIC:
+        f.close()
+        return gzip.open(path, "rb")  # type: ignore[return-value]
+    f.seek(0)
+    return f
 
 
 def _line_pieces(f: BinaryIO, chunk_bytes: int) -> Iterator[bytes]:
