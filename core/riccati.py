@@ -117,6 +117,7 @@ class AxisRiccati:
     gain_of_cov: FloatArray  # H^T R^-1 (n x 2): K = P(j|j) H^T R^-1
     P_inf: FloatArray  # steady P(j|j)
     K_inf: FloatArray
+    basis_condition: float  # cond(V), 2-norm: the closed form's accuracy is about eps times this
 
     @staticmethod
     def solve(
@@ -133,7 +134,8 @@ class AxisRiccati:
         lam, V = lam_any[order], V_any[:, order]  # kept real when they are: 2-4x cheaper
         if not (abs(lam[n - 1]) < 1.0 - 1e-9 and abs(lam[n]) > 1.0 + 1e-9):
             return None  # a pole on the unit circle: no steady state to decay to
-        if np.linalg.cond(V) > _MAX_CONDITION:
+        basis_condition = float(np.linalg.cond(V))
+        if basis_condition > _MAX_CONDITION:
             return None
         c = np.linalg.solve(V, np.vstack([P_pred0, np.eye(n)]))
         try:
@@ -151,10 +153,17 @@ class AxisRiccati:
         return AxisRiccati(
             lam[:n], 1.0 / lam[n:], G, vs1.T, _pair_rows(vu1.T, pairs, 0), a1.T,
             _pair_rows(a2.T, pairs, 0), pairs, gain_of_cov, P_inf, P_inf @ gain_of_cov,
+            basis_condition,
         )  # fmt: skip
 
     def filtered(self, j: IntArray) -> FloatArray:
         """P(j|j) (len(j), n, n) for run indices ``j``."""
+        z_t, x_t = self.factors(j)
+        P: FloatArray = _inverse(z_t) @ x_t  # P^T = P
+        return P
+
+    def factors(self, j: IntArray) -> tuple[FloatArray, FloatArray]:
+        """(Zr, Xr) (len(j), n, n) each, with P(j|j) = Zr^-1 Xr (class docstring)."""
         n = self.lam_s.shape[0]
         if np.iscomplexobj(self.lam_s):
             jc = j[:, None].astype(np.complex128)
@@ -164,9 +173,8 @@ class AxisRiccati:
         left = _pair_rows(down[:, :, None] * self.G.T, self.pairs, 1)  # T^T, rows by pairs
         e_t = (left * right[:, None, :]).reshape(-1, n)  # T^T E(j)^T, (len * n, n)
         x_t = np.ascontiguousarray(((e_t @ self.vs1_t).reshape(-1, n, n) + self.vu1_t).real)
-        z_t = ((e_t @ self.a1_t).reshape(-1, n, n) + self.a2_t).real
-        P: FloatArray = _inverse(z_t) @ x_t  # P^T = P
-        return P
+        z_t = np.asarray(((e_t @ self.a1_t).reshape(-1, n, n) + self.a2_t).real)
+        return z_t, x_t
 
     def settle_index(self, length: int, rtol: float) -> int:
         """The first run index from which P(j|j) stays within ``rtol`` of the steady P (sampled).

@@ -26,17 +26,26 @@ def test_closed_form_covariance_equals_exact_steps(scenario, dt_s: float) -> Non
     ric = AxisRiccati.solve(phi, q, H, r, P_pred0)
     assert ric is not None
     steps = 3000
-    closed = ric.filtered(np.arange(steps))
+    j = np.arange(steps)
+    closed = ric.filtered(j)
     _, _, P = covariance_step(np.eye(4), np.zeros((4, 4)), P_pred0, H, r)
     worst = 0.0
-    for j in range(steps):
-        if j:
+    for k in range(steps):
+        if k:
             _, _, P = covariance_step(phi, q, P, H, r)
-        worst = max(worst, float(np.abs(closed[j] - P).max() / np.abs(P).max()))
-    assert worst < 1e-9
+        worst = max(worst, float(np.abs(closed[k] - P).max() / np.abs(P).max()))
+    # Both sides are rounded, neither is exact. P = Zr^-1 Xr from the eigenbasis V is accurate
+    # to about eps cond(V) cond(Zr) relative; an exact step to about eps cond(P) (the recursion
+    # contracts, so the steps' errors do not add up); n for the n-term sums of each product.
+    eps = float(np.finfo(np.float64).eps)
+    n = P.shape[0]
+    cond_z = float(np.linalg.cond(ric.factors(j)[0]).max())
+    cond_p = float(np.linalg.cond(closed).max())
+    assert worst < n * eps * (ric.basis_condition * cond_z + cond_p)
     # E = 0 is the steady state: a fixed point of the exact step
     _, _, nxt = covariance_step(phi, q, ric.P_inf, H, r)
-    assert np.abs(nxt - ric.P_inf).max() < 1e-10 * np.abs(ric.P_inf).max()
+    cond_inf = float(np.linalg.cond(ric.P_inf))
+    assert np.abs(nxt - ric.P_inf).max() < n * eps * cond_inf * np.abs(ric.P_inf).max()
 
 
 def test_a_pole_on_the_unit_circle_has_no_closed_form() -> None:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.linalg import expm_cond
 
 from markovgps.core.comparison import PAPER_TABLE2
 from markovgps.core.errors import ModelError
@@ -32,17 +33,32 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 CASES = [(rate, dt) for rate in RATES for dt in DTS if rate * dt <= 20.0]
 
 
+def _van_loan_condition(A: np.ndarray, noise_density: float, dt: float) -> float:
+    """The relative condition number of the matrix exponential Van Loan's method takes
+    (scipy's expm_cond, Frobenius norm), at least 1: its result is accurate to about
+    eps times this, whatever BLAS computes it."""
+    n = A.shape[0]
+    m = np.zeros((2 * n, 2 * n))
+    m[:n, :n] = -A
+    m[n - 1, 2 * n - 1] = noise_density
+    m[n:, n:] = A.T
+    return max(1.0, float(expm_cond(m * dt)))
+
+
 @pytest.mark.parametrize(("rate", "dt"), CASES)
 def test_closed_forms_match_van_loan(rate: float, dt: float) -> None:
+    # Phi: the oracle's own error, eps cond(expm), times a margin of 100 roundings for the
+    # scaling-and-squaring steps. Q = Phi E12 cancels in its small entries: 1e-7 relative.
+    eps = float(np.finfo(np.float64).eps)
     v = VehicleModel(rate, 0.7)
     phi, q = vehicle_transition(v, dt)
     phi_o, q_o = van_loan(v.A, v.noise_density, dt)
-    assert _rel(phi, phi_o) < 1e-9
+    assert _rel(phi, phi_o) < 100 * eps * _van_loan_condition(v.A, v.noise_density, dt)
     assert _rel(q, q_o) < 1e-7
     e = ErrorModel(rate, 3.0)
     phi, q = error_transition(e, dt)
     phi_o, q_o = van_loan(e.A, e.noise_density, dt)
-    assert _rel(phi, phi_o) < 1e-9
+    assert _rel(phi, phi_o) < 100 * eps * _van_loan_condition(e.A, e.noise_density, dt)
     assert _rel(q, q_o) < 1e-7
 
 
