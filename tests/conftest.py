@@ -1,7 +1,9 @@
 """Shared test fixtures.
 
-Recorded sessions come from ``../shared/testdata/gpsd`` beside the checkout
-(``MARKOVGPS_TESTDATA`` overrides). Tests that need a system program skip with a
+Test data come from one folder holding ``gpsd/`` (gpsd's regression logs) and ``real/``
+(real receivers' recordings): ``../shared/testdata`` beside the checkout, or the folder that
+``MARKOVGPS_TESTDATA`` names. Every test reads it through :func:`testdata` (or the fixtures
+built on it), read-only and in place. Tests that need a system program skip with a
 visible reason when it is missing, except under CI (``CI=true``), where a
 missing program is a failure.
 """
@@ -23,11 +25,27 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 UNDER_CI = os.environ.get("CI", "").lower() == "true"
 
 
-def _testdata_root() -> Path:
-    override = os.environ.get("MARKOVGPS_TESTDATA")
+TESTDATA_ENV = "MARKOVGPS_TESTDATA"
+
+
+def testdata_root() -> Path:
+    """The folder holding ``gpsd/`` and ``real/``: ``$MARKOVGPS_TESTDATA``, else
+    ``../shared/testdata`` relative to the repository's root."""
+    override = os.environ.get(TESTDATA_ENV)
     if override:
-        return Path(override)
-    return REPO_ROOT.parent / "shared" / "testdata" / "gpsd"
+        return Path(override).expanduser()
+    return REPO_ROOT.parent / "shared" / "testdata"
+
+
+def testdata(*parts: str) -> Path:
+    """The test data file or folder ``parts`` under :func:`testdata_root`.
+
+    Skips the calling test when it is missing (fails under CI), naming the path and the
+    variable that moves it.
+    """
+    path = testdata_root().joinpath(*parts)
+    require(path.exists(), f"test data not found at {path} (set {TESTDATA_ENV})")
+    return path
 
 
 def require(condition: bool, reason: str) -> None:
@@ -129,6 +147,10 @@ class PublishingServer:
 @pytest.fixture(scope="session")
 def gpsd_testdata() -> Path:
     """The folder of gpsd's recorded sessions (nmea/ and trimble/, each .log with its .chk)."""
-    root = _testdata_root()
-    require(root.is_dir(), f"gpsd test data not found at {root}")
-    return root
+    return testdata("gpsd")
+
+
+@pytest.fixture(scope="session")
+def real_testdata() -> Path:
+    """The folder of real receivers' recordings (see its README.md)."""
+    return testdata("real")
