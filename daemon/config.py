@@ -539,7 +539,7 @@ def apply_overrides(cfg: Config, overrides: Overrides) -> Config:
     if overrides.device_uri is not None:
         try:
             _device_uri(overrides.device_uri)
-            device = replace(device, uri=overrides.device_uri)
+            device = replace(device, uri=device_uris.parse(overrides.device_uri).text)
         except CheckError as bad:
             out.add("--device", bad.expected, bad.found or describe(overrides.device_uri))
     if overrides.listen:
@@ -571,20 +571,27 @@ def _listen_address(text: str, tcp: list[str], unix: list[str]) -> None:
         _unix_socket_path(path)
         unix.append(path)
         return
-    raise CheckError("tcp://HOST:PORT, tcp://[IPv6]:PORT or unix:PATH")
+    try:  # HOST:PORT, as the configuration's listen.tcp and watch take it
+        parse_host_port(text)
+    except ValueError:
+        raise CheckError("tcp://HOST:PORT, HOST:PORT, tcp://[IPv6]:PORT or unix:PATH") from None
+    tcp.append(text)
 
 
 def add_override_arguments(parser: argparse.ArgumentParser) -> None:
     """``--device URI`` and ``--listen ADDRESS`` (repeatable): see :class:`Overrides`."""
     parser.add_argument(
-        "--device", metavar="URI", default=None, help="device URI (overrides device.uri)"
+        "--device",
+        metavar="URI",
+        default=None,
+        help="device URI, or a bare /dev/ path for serial: (overrides device.uri)",
     )
     parser.add_argument(
         "--listen",
         metavar="ADDRESS",
         action="append",
         default=[],
-        help="tcp://HOST:PORT, tcp://[::1]:PORT or unix:PATH; repeatable; replaces the "
+        help="HOST:PORT, tcp://HOST:PORT, tcp://[::1]:PORT or unix:PATH; repeatable; replaces the "
         "configured gpsd-JSON listeners (listen.tcp, listen.unix)",
     )
 

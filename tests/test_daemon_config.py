@@ -462,3 +462,21 @@ def test_check_config_exits_78_with_every_problem(tmp_path: Path) -> None:
     assert "7 problems" in done.stderr
     missing = check_config(str(tmp_path / "absent.toml"))
     assert missing.returncode == 78
+
+
+def test_listen_takes_host_port_as_the_configuration_and_watch_do() -> None:
+    cfg = apply_overrides(DEFAULTS, Overrides(listen=("127.0.0.1:4000", "[::1]:4001")))
+    assert cfg.listen.tcp_endpoints == (("127.0.0.1", 4000), ("::1", 4001))
+    with pytest.raises(ConfigInvalidError) as caught:
+        apply_overrides(DEFAULTS, Overrides(listen=("0.0.0.0:2948", "::1:2948")))
+    found = {p.key: p for p in caught.value.problems}
+    assert set(found) == {"--listen"} and len(caught.value.problems) == 2
+    assert "HOST:PORT" in caught.value.problems[0].expected
+
+
+def test_a_bare_device_path_means_serial() -> None:
+    cfg = apply_overrides(DEFAULTS, Overrides(device_uri="/dev/ttyUSB0?baud=4800"))
+    assert cfg.device.uri == "serial:/dev/ttyUSB0?baud=4800"
+    settings = cfg.device.parsed_uri.settings
+    assert isinstance(settings, SerialSettings)
+    assert (settings.path, settings.line.baud) == ("/dev/ttyUSB0", 4800)

@@ -67,7 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
         module = cast(_Command, importlib.import_module(module_name))
         sp = sub.add_parser(name, help=help_text, description=help_text)
         sp.add_argument(  # also after the subcommand: markovgpsd --log-level debug
-            "--log-level", choices=LOG_LEVELS, default=argparse.SUPPRESS, help=argparse.SUPPRESS
+            "--log-level",
+            choices=LOG_LEVELS,
+            default=argparse.SUPPRESS,
+            help="logging threshold (default: info, or the daemon's configured level)",
         )
         module.add_arguments(sp)
         sp.set_defaults(_module=module)

@@ -54,10 +54,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="rotate to a new file before this size (e.g. 64M); files become STEM.0000.EXT, ...",
     )
     parser.add_argument(
-        "--max-seconds",
+        "--max-duration-s",
+        "--max-seconds",  # the old name, kept for one release
+        dest="max_duration_s",
         type=float,
         default=None,
-        help="rotate to a new file after this many seconds of recorded time",
+        help="rotate to a new file after this many seconds of recorded time "
+        "(--max-seconds: the old name, until the next release)",
     )
     parser.add_argument(
         "--setup",
@@ -68,7 +71,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="bytes (hex) to send the receiver after every open; repeatable",
     )
     parser.add_argument(
-        "--duration", type=float, default=None, help="stop after this many seconds (wall clock)"
+        "--duration-s",
+        "--duration",  # the old name, kept for one release
+        dest="duration_s",
+        type=float,
+        default=None,
+        help="stop after this many seconds (wall clock, counted from the start, whether or not "
+        "the device is there; --duration: the old name, until the next release)",
     )
 
 
@@ -88,13 +97,13 @@ def run(args: argparse.Namespace) -> int:
         if isinstance(source, EpochSource):
             log.error("%s delivers decoded epochs, not receiver bytes: nothing to record", source)
             return 2
-        recorder = Recorder(args.out, args.device, source.live, args.max_bytes, args.max_seconds)
+        recorder = Recorder(args.out, args.device, source.live, args.max_bytes, args.max_duration_s)
         tee = RecordingTee(source, recorder)
     except (MarkovGpsError, OSError) as err:
         log.error("%s", err)
         return 2
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    end_s = None if args.duration is None else time.monotonic() + args.duration
+    end_s = None if args.duration_s is None else time.monotonic() + args.duration_s
     status = 0
     try:
         tee.open()
@@ -109,10 +118,11 @@ def run(args: argparse.Namespace) -> int:
         tee.close()
         for signum, handler in previous.items():
             signal.signal(signum, handler)
-    log.info(
-        "recorded %d chunks, %d bytes to %s",
-        recorder.chunks,
-        recorder.data_bytes,
-        ", ".join(str(p) for p in recorder.files),
-    )
+    files = ", ".join(str(p) for p in recorder.files)
+    if recorder.chunks == 0 and status == 0:
+        for path in recorder.files:  # a header and no data: it would only block the next try
+            path.unlink(missing_ok=True)
+        log.error("%s delivered nothing: nothing recorded (%s removed)", args.device, files)
+        return 1
+    log.info("recorded %d chunks, %d bytes to %s", recorder.chunks, recorder.data_bytes, files)
     return status

@@ -99,6 +99,12 @@ def format_line(tpv: dict[str, Any], ext: dict[str, Any] | None) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Watch until interrupted (or ``--count`` fixes)."""
+    print(
+        f"markovgps watch: connecting to {args.target} "
+        f"(trying for up to {args.connect_timeout_s:g} s)...",
+        file=sys.stderr,
+        flush=True,
+    )
     try:
         sock = connect(args.target, args.connect_timeout_s)
     except (OSError, ValueError) as exc:

@@ -139,7 +139,10 @@ class ReconnectingSource(ByteSource):
             self._failures += 1
             delay_s = self._backoff.delay_s(self._failures)
             self._retry_at_s = self._clock.now_s() + delay_s
-            log.info("%s: unavailable (%s); retry in %.1f s", self.path, err, delay_s)
+            # the first failure of a run is news (a missing or unplugged device); the retries
+            # that follow are not
+            level = logging.WARNING if self._failures == 1 else logging.INFO
+            log.log(level, "%s: unavailable (%s); retry in %.1f s", self.path, err, delay_s)
             return False
         if self._ever_connected:
             self.reconnects += 1

@@ -320,8 +320,18 @@ def _hex16(text: str, raw: str, what: str) -> int:
     return value
 
 
+#: A bare path under this folder is a serial device (gpsd's habit): ``/dev/ttyUSB0``.
+DEVICE_FOLDER = "/dev/"
+
+
 def parse(text: str) -> DeviceUri:
-    """Parse and validate a device URI; raises UriError with the reason."""
+    """Parse and validate a device URI; raises UriError with the reason.
+
+    A bare device path (``/dev/ttyUSB0``, options allowed) means ``serial:/dev/ttyUSB0``;
+    the result's ``text`` is then the ``serial:`` form.
+    """
+    if text.startswith(DEVICE_FOLDER):
+        text = "serial:" + text
     scheme, colon, rest = text.partition(":")
     if not colon or scheme not in SCHEMES:
         raise UriError(
