@@ -26,7 +26,6 @@ import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from datetime import date
-from pathlib import Path
 
 from markovgps.core.errors import ProtocolError
 
@@ -37,6 +36,7 @@ from .framing import Frame, Framer
 from .gpsd_log import parse_date_comment, parse_gpsd_log
 from .nmea import parse_sentence, sentence_address
 from .recording import looks_like_recording, read_recording
+from .session_files import read_session_bytes
 from .tsip import TsipDecoder
 
 log = logging.getLogger(__name__)
@@ -193,7 +193,7 @@ def read_session_file(
     header read for ``# Date:``, the body as one chunk) or a plain capture; the chunks go
     to :meth:`StreamDecoder.feed` as a live source's would.
     """
-    data = Path(path).read_bytes()
+    data = read_session_bytes(path)
     if looks_like_recording(data[:32]):
         _, chunks = read_recording(path)
         return None, iter([(chunk.data, chunk.rx_time_s) for chunk in chunks])

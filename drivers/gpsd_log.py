@@ -19,7 +19,8 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from datetime import date
-from pathlib import Path
+
+from .session_files import read_session_bytes
 
 DATE_COMMENT_PREFIX = b" Date: "
 
@@ -75,4 +76,4 @@ def parse_gpsd_log(data: bytes) -> GpsdLog:
 
 def read_gpsd_log(path: str | os.PathLike[str]) -> GpsdLog:
     """Read and split the log at ``path``."""
-    return parse_gpsd_log(Path(path).read_bytes())
+    return parse_gpsd_log(read_session_bytes(path))

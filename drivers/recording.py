@@ -33,6 +33,7 @@ from typing import BinaryIO
 
 from markovgps.core.errors import ProtocolError
 
+from .session_files import open_session_file
 from .sources.base import ByteSource, Chunk
 
 log = logging.getLogger(__name__)
@@ -125,7 +126,7 @@ class RecordingReader:
 
     @classmethod
     def open(cls, path: str | os.PathLike[str]) -> RecordingReader:
-        return cls(open(path, "rb"))
+        return cls(open_session_file(path))
 
     def close(self) -> None:
         self._stream.close()

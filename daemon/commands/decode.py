@@ -4,7 +4,8 @@ The file goes through the daemon's own framer and decoders
 (:class:`markovgps.drivers.decoder.StreamDecoder`), unfiltered. Accepted inputs: a
 gpsd-style ``.log`` (``#`` header, then raw bytes; ``# Date:`` seeds the date), one of our
 own recordings (:mod:`markovgps.drivers.recording`, replayed with its receive times), or a
-plain capture of receiver bytes.
+plain capture of receiver bytes; any of them gzip-compressed (``.gz``), read as it is.
+A file that gives no epoch at all is reported on stderr, with exit status 1.
 
 The TPV reports what the receiver said: time, mode, status, lat, lon, altHAE/altMSL/geoidSep
 as given, speed, track, climb (velocity members when the receiver sent a vector). Members
@@ -67,21 +68,29 @@ def run(args: argparse.Namespace) -> int:
         date_hint = args.date
     decoder = StreamDecoder(str(path), date_hint)
     out = sys.stdout
+    epochs = 0
     for data, rx_time_s in chunks:
-        _write(decoder.feed(data, rx_time_s), out)
-    _write(decoder.flush(), out)
+        epochs += _write(decoder.feed(data, rx_time_s), out)
+    epochs += _write(decoder.flush(), out)
     if args.counters:
         print(decoder.counters, file=sys.stderr)
+    if epochs == 0:
+        print(f"markovgps decode: {path}: no epoch decoded ({decoder.counters})", file=sys.stderr)
+        return 1
     return 0
 
 
-def _write(reports: list[object], out: TextIO) -> None:
+def _write(reports: list[object], out: TextIO) -> int:
+    """Write the epochs among ``reports`` (TPV, and GST where it has sigmas); their count."""
     write = out.write
+    epochs = 0
     for report in reports:
         if not isinstance(report, Epoch):
             continue
+        epochs += 1
         write(gpsd_json.dumps(tpv_as_received(report)) + "\n")
         if report.sigmas is not None:
             gst = gpsd_json.gst_object(report.sigmas, device=report.device, time_s=report.time_s)
             if gst is not None:
                 write(gpsd_json.dumps(gst) + "\n")
+    return epochs

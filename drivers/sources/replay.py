@@ -34,6 +34,7 @@ from typing import BinaryIO
 from markovgps.core.errors import DeviceError, EndOfSourceError, ProtocolError
 
 from ..recording import RecordingHeader, RecordingReader, looks_like_recording
+from ..session_files import open_session_file, read_head
 from .base import ByteSource, Chunk, Clock, MonotonicClock
 from .uri import ReplaySettings
 
@@ -93,10 +94,11 @@ class ReplaySource(ByteSource):
     def open(self) -> None:
         path = Path(self._settings.path)
         try:
-            with path.open("rb") as f:
-                head = f.read(_HEADER_SCAN_BYTES)
+            head = read_head(path, _HEADER_SCAN_BYTES)
         except OSError as err:
             raise DeviceError(f"replay {path}: {err}") from err
+        if self._settings.more_paths:
+            _check_parts(self._settings.paths)
         if looks_like_recording(head):
             self.kind = "recording"
         elif head.startswith(b"#"):
@@ -167,33 +169,39 @@ class ReplaySource(ByteSource):
             offset_s += last_rx_s - first[0] + (LOOP_GAP_S if recording else first[1])
 
     def _recording_pass(self, first_delay_s: float) -> Iterator[tuple[Chunk, float]]:
-        f = self._open_file()
-        try:
-            reader = RecordingReader(f)
-        except ProtocolError as err:
-            raise DeviceError(f"replay {self._settings.path}: {err}") from err
-        self.recording_header = reader.header
         previous_s: float | None = None
-        for chunk in reader:
-            delay_s = first_delay_s if previous_s is None else chunk.rx_time_s - previous_s
-            previous_s = chunk.rx_time_s
-            yield chunk, max(0.0, delay_s)
-        if reader.torn_bytes or reader.skipped_bytes:
-            log.warning(
-                "%s: torn tail of %d bytes, %d corrupt bytes skipped",
-                self._settings.path,
-                reader.torn_bytes,
-                reader.skipped_bytes,
-            )
-        self.torn_bytes, self.skipped_bytes = reader.torn_bytes, reader.skipped_bytes
+        torn_bytes = skipped_bytes = 0
+        for path in self._settings.paths:  # a rotated recording's parts, one after the other
+            f = self._open_file(path)
+            try:
+                reader = RecordingReader(f)
+            except ProtocolError as err:
+                raise DeviceError(f"replay {path}: {err}") from err
+            if self.recording_header is None:
+                self.recording_header = reader.header
+            for chunk in reader:
+                delay_s = first_delay_s if previous_s is None else chunk.rx_time_s - previous_s
+                previous_s = chunk.rx_time_s
+                yield chunk, max(0.0, delay_s)
+            if reader.torn_bytes or reader.skipped_bytes:
+                log.warning(
+                    "%s: torn tail of %d bytes, %d corrupt bytes skipped",
+                    path,
+                    reader.torn_bytes,
+                    reader.skipped_bytes,
+                )
+            torn_bytes += reader.torn_bytes
+            skipped_bytes += reader.skipped_bytes
+        self.torn_bytes, self.skipped_bytes = torn_bytes, skipped_bytes
 
-    def _open_file(self) -> BinaryIO:
+    def _open_file(self, path: str | None = None) -> BinaryIO:
         if self._file is not None:
             self._file.close()
+        path = self._settings.path if path is None else path
         try:
-            self._file = open(self._settings.path, "rb")  # noqa: SIM115 -- closed by close()
+            self._file = open_session_file(path)
         except OSError as err:
-            raise DeviceError(f"replay {self._settings.path}: {err}") from err
+            raise DeviceError(f"replay {path}: {err}") from err
         return self._file
 
     def _bytes_pass(self, first_delay_s: float) -> Iterator[tuple[Chunk, float]]:
@@ -212,6 +220,20 @@ class ReplaySource(ByteSource):
         for piece in _line_pieces(f, self._settings.chunk_bytes):
             sent += len(piece)
             yield Chunk(piece, start_s + sent / rate), len(piece) / rate
+
+
+def _check_parts(paths: tuple[str, ...]) -> None:
+    """Several files replay as one session when each is one of our recordings."""
+    for path in paths:
+        try:
+            head = read_head(path, 32)
+        except OSError as err:
+            raise DeviceError(f"replay {path}: {err}") from err
+        if not looks_like_recording(head):
+            raise DeviceError(
+                f"replay {path}: not a markovgps recording; several files replay as one "
+                "session only when they are (the parts of a rotated recording)"
+            )
 
 
 def _parse_log_header(head: bytes) -> tuple[dict[str, str], int]:

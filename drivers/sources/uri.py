@@ -148,13 +148,21 @@ class GpsdSettings:
 @dataclass(frozen=True, slots=True)
 class ReplaySettings:
     """``speed`` is a factor on real time (``math.inf``: no pacing); ``loop`` is the number of
-    plays (``None``: forever); ``rate_bytes_per_s`` paces files that carry no receive times."""
+    plays (``None``: forever); ``rate_bytes_per_s`` paces files that carry no receive times.
+    ``more_paths``: the further parts of a rotated recording (``replay`` takes several files;
+    the URI form names one)."""
 
     path: str
     speed: float = 1.0
     loop: int | None = 1
     rate_bytes_per_s: float = 480.0
     chunk_bytes: int = 256
+    more_paths: tuple[str, ...] = ()  # recordings replayed after ``path`` as one session
+
+    @property
+    def paths(self) -> tuple[str, ...]:
+        """Every file of the session, in replay order."""
+        return (self.path, *self.more_paths)
 
 
 @dataclass(frozen=True, slots=True)

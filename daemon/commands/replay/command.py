@@ -12,18 +12,22 @@ writes every epoch in the format the suffix names (.csv, .gpx, .jsonl; see
 :mod:`.session_export`). The summary (:mod:`.session_summary`) goes to stdout; progress
 goes to stderr when it is a terminal.
 
-Exit status: 0, 2 when the session cannot be read or the output not written, 78 for an
-invalid configuration.
+Files may be gzip-compressed (read as they are). Several files, or a quoted glob, replay as
+one session: a rotated recording's parts (``s.0000.rec s.0001.rec``, or ``'s.*.rec'``).
+
+Exit status: 0, 1 when the session gives no epoch at all, 2 when the session cannot be read
+or the output not written, 78 for an invalid configuration.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import glob
 import math
 import sys
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
@@ -34,7 +38,13 @@ from markovgps.daemon.config import (
     add_config_file_argument,
     load_daemon_config,
 )
-from markovgps.drivers.sources.uri import DeviceUri, ReplaySettings, SimSettings, parse
+from markovgps.drivers.sources.uri import (
+    DEVICE_FOLDER,
+    DeviceUri,
+    ReplaySettings,
+    SimSettings,
+    parse,
+)
 
 if TYPE_CHECKING:
     from markovgps.daemon.commands.replay.session import ReplayRow
@@ -45,7 +55,10 @@ PROGRESS_INTERVAL_S = 0.25
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``markovgps replay``."""
     parser.add_argument(
-        "session", help="gpsd .log, plain capture, markovgps recording, or a device URI"
+        "session",
+        nargs="+",
+        help="gpsd .log, plain capture, markovgps recording (.gz too), or a device URI; "
+        "several recordings, or a quoted glob, replay as one session (a rotated recording)",
     )
     add_config_file_argument(parser)
     parser.add_argument(
@@ -67,16 +80,39 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def session_uri(session: str) -> DeviceUri:
-    """The URI of SESSION: an existing file is replayed; replays and sims run unpaced.
+def session_files(sessions: Sequence[str]) -> list[str] | None:
+    """The files SESSION... names, globs expanded (each sorted by name), or None when it is
+    one device URI. Raises MarkovGpsError for a name that is neither."""
+    if len(sessions) == 1:
+        name = sessions[0]
+        uri_like = ":" in name or name.startswith(DEVICE_FOLDER)  # sim:?seed=1, /dev/ttyUSB0
+        if uri_like and not Path(name).is_file() and not glob.glob(name):
+            return None
+    files: list[str] = []
+    for name in sessions:
+        matches = sorted(glob.glob(name)) if glob.has_magic(name) else [name]
+        if not matches:
+            raise MarkovGpsError(f"{name}: no file matches")
+        for match in matches:
+            if not Path(match).is_file():
+                raise MarkovGpsError(f"{match}: no such file (and not a device URI)")
+            files.append(match)
+    return files
+
+
+def session_uri(session: str | Sequence[str]) -> DeviceUri:
+    """The URI of SESSION...: existing files are replayed (several: as one session, in the
+    order given, globs sorted); replays and sims run unpaced.
 
     Raises UriError for a bad URI, MarkovGpsError for a missing file.
     """
-    path = Path(session)
-    if path.exists():
-        return DeviceUri("replay", f"replay:{path}", ReplaySettings(str(path), speed=math.inf))
-    if ":" not in session:
-        raise MarkovGpsError(f"{session}: no such file (and not a device URI)")
+    sessions = [session] if isinstance(session, str) else list(session)
+    files = session_files(sessions)
+    if files is not None:
+        settings = ReplaySettings(files[0], speed=math.inf, more_paths=tuple(files[1:]))
+        parts = f" (and {len(files) - 1} more parts)" if len(files) > 1 else ""
+        return DeviceUri("replay", f"replay:{files[0]}{parts}", settings)
+    session = sessions[0]
     uri = parse(session)
     s = uri.settings
     if isinstance(s, ReplaySettings | SimSettings):
@@ -117,9 +153,9 @@ class _Progress:
             self.stream.flush()
 
 
-def _error(text: str) -> int:
+def _error(text: str, status: int = 2) -> int:
     print(f"markovgps replay: {text}", file=sys.stderr)
-    return 2
+    return status
 
 
 def run(args: argparse.Namespace) -> int:
@@ -172,6 +208,13 @@ def run(args: argparse.Namespace) -> int:
         return _error(f"{out}: {exc.strerror or exc}")
     except MarkovGpsError as exc:
         return _error(str(exc))
+    if summary.epochs == 0:
+        d = replay.decoder_counters
+        return _error(
+            f"{uri}: no epoch decoded ({d.bytes_discarded} bytes discarded, "
+            f"{d.bad_checksums} bad checksums)",
+            status=1,
+        )
     print(f"session: {uri}")
     for line in summary.lines():
         print(line)
