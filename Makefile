@@ -5,17 +5,29 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
+RUN_STAMP := $(VENV)/.installed-run-stamp
+INSTALL_LOG := build/install.log
 TYPETREE := build/typecheck/markovgps
 
 .PHONY: demo simulate test lint typecheck pytest bench clean venv
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test,plots]'
-	touch $@
+# pip's and setuptools' output goes to $(INSTALL_LOG); on a failure it is shown.
+# The package alone (what `make demo` needs), then the test and plot extras (`make test`).
+INSTALL = mkdir -p build; echo "markovgps: $(1), once (pip's log: $(INSTALL_LOG))"; \
+	{ $(2); } >> $(INSTALL_LOG) 2>&1 || { \
+	echo "markovgps: installing failed; $(INSTALL_LOG):" >&2; cat $(INSTALL_LOG) >&2; exit 1; }
+
+$(RUN_STAMP): pyproject.toml
+	@$(call INSTALL,installing into $(VENV),$(PYTHON) -m venv $(VENV) && \
+	$(BIN)/python -m pip install --upgrade pip && $(BIN)/python -m pip install -e .)
+	@touch $@
+
+$(STAMP): $(RUN_STAMP)
+	@$(call INSTALL,installing the test tools into $(VENV),\
+	$(BIN)/python -m pip install -e '.[test,plots]')
+	@touch $@
 
 # mypy cannot see through setuptools' editable import hook, so it checks the
 # package through a tree of links that has the installed layout.
@@ -28,14 +40,14 @@ $(TYPETREE):
 # The daemon on the simulated receiver of config/demo.toml, and the watch client beside it,
 # until Ctrl-C. Each line: time, smoothed lat/lon/height, the filter's 1-sigma, the distance
 # from the raw fix, and (the receiver being simulated) the true error of raw and smoothed.
-demo: $(STAMP)
+demo: $(RUN_STAMP)
 	@echo "markovgps demo: daemon on a simulated receiver (5x real time), Ctrl-C to stop"
 	@$(BIN)/markovgps run --config config/demo.toml & pid=$$!; \
 	trap 'kill $$pid 2>/dev/null; wait $$pid 2>/dev/null' EXIT INT TERM; \
 	$(BIN)/markovgps watch 127.0.0.1:2948
 
 # The filter comparison on simulated sessions (the paper's Table 3, with exact expectations).
-simulate: $(STAMP)
+simulate: $(RUN_STAMP)
 	$(BIN)/markovgps simulate --seeds 50
 
 lint: $(STAMP)
