@@ -58,7 +58,7 @@ def replay(epochs: int, smooth: bool) -> float:
     start = time.perf_counter()
     rows = list(session.rows())
     if smooth:
-        rows = smooth_rows(fix_filter.bank.design, rows, session.row_steps, session.steps)
+        rows = list(smooth_rows(fix_filter.bank.design, rows, session.row_steps, session.steps))
     summary = SessionSummary()
     for _ in summary.observe(rows):
         pass

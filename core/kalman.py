@@ -502,9 +502,8 @@ def gain_schedule(
             phi, q = transitions[key]
             end = int(run_end[k])
             if key > 0.0 and full[k] and end - k >= _MIN_CLOSED_RUN:
-                run = bank_run_covariances(design, phi, q, r_t[k], P, end - k)
-                if run is not None:  # the whole run at once (core/riccati.py)
-                    Ks[k:end], P_pred[k:end], P_filt[k:end] = run
+                run = (Ks[k:end], P_pred[k:end], P_filt[k:end])
+                if bank_run_covariances(design, phi, q, r_t[k], P, run):  # core/riccati.py
                     phis[k:end] = phi
                     P = P_filt[end - 1]
                     k = end

@@ -54,6 +54,8 @@ _SETTLE_STRIDE = 256
 _MAX_CONDITION = 1e8
 #: The closed form must agree with exact steps to this relative tolerance.
 _CHECK_RTOL = 1e-8
+#: A run's covariances are computed this many epochs at a time (bounds the temporaries).
+_RUN_CHUNK = 1024
 
 
 def covariance_step(
@@ -314,37 +316,43 @@ def run_ends(dt_s: FloatArray, r: FloatArray, full: NDArray[np.bool_]) -> IntArr
 
 def bank_run_covariances(
     design: BankDesign, phi: FloatArray, q: FloatArray, r: FloatArray, P_prev: FloatArray,
-    length: int,
-) -> tuple[FloatArray, FloatArray, FloatArray] | None:  # fmt: skip
-    """(K (L, N, m), P_pred, P_filt (L, N, N)) of a run of ``length`` identical epochs.
+    out: tuple[FloatArray, FloatArray, FloatArray],
+) -> bool:  # fmt: skip
+    """Fill ``out`` = (K (L, N, m), P_pred, P_filt (L, N, N)) for a run of L identical epochs.
 
     The bank's axes each by :class:`AxisRiccati`, from ``P_prev`` (the filtered P
-    before the run); None when the axes are coupled or an axis has no closed form.
+    before the run); False (``out`` then partly written) when the axes are coupled or an
+    axis has no closed form. Written in place (views of a schedule's arrays, say), so the
+    run's covariances are stored once.
     """
-    N, m, n = design.n_states, design.n_meas, design.n_per_axis
+    N, n = design.n_states, design.n_per_axis
+    K, P_pred, P_filt = out
+    length = K.shape[0]
     P_pred0 = phi @ P_prev @ phi.T + q
     blocks = np.zeros((N, N), dtype=bool)
     for a in range(design.n_axes):
         blocks[design.axis_slice(a), design.axis_slice(a)] = True
     if np.any(P_pred0[~blocks]):
-        return None
-    K = np.zeros((length, N, m))
-    P_pred = np.zeros((length, N, N))
-    P_filt = np.zeros((length, N, N))
+        return False
+    for array in out:
+        array.fill(0.0)
     j = np.arange(length)
     for a in range(design.n_axes):
         s, rows = design.axis_slice(a), slice(2 * a, 2 * a + 2)
         phi_a, q_a, H_a, r_a = phi[s, s], q[s, s], design.H[rows, s], r[rows]
         ric = AxisRiccati.solve(phi_a, q_a, H_a, r_a, P_pred0[s, s])
         if ric is None or not ric.matches_exact_steps(phi_a, q_a, H_a, r_a, P_pred0[s, s], length):
-            return None
-        Pf = ric.filtered(j)
-        Pp = np.empty_like(Pf)
-        Pp[0] = P_pred0[s, s]
-        # phi P phi^T + q for every epoch at once: two products on the stacked rows
-        left = (Pf[:-1].reshape(-1, n) @ phi_a.T).reshape(-1, n, n)  # P phi^T
-        Pp[1:] = (left.transpose(0, 2, 1).reshape(-1, n) @ phi_a.T).reshape(-1, n, n) + q_a
-        P_filt[:, s, s] = Pf
-        P_pred[:, s, s] = Pp
-        K[:, s, rows] = (Pf.reshape(-1, n) @ ric.gain_of_cov).reshape(length, n, 2)
-    return K, P_pred, P_filt
+            return False
+        P_pred[0, s, s] = P_pred0[s, s]
+        # in chunks, so that the temporaries stay a chunk's size whatever the run's length
+        for lo in range(0, length, _RUN_CHUNK):
+            hi = min(lo + _RUN_CHUNK, length)
+            Pf = ric.filtered(j[lo:hi])
+            P_filt[lo:hi, s, s] = Pf
+            K[lo:hi, s, rows] = (Pf.reshape(-1, n) @ ric.gain_of_cov).reshape(hi - lo, n, 2)
+            # phi P phi^T + q of the epochs after these: two products on the stacked rows
+            nxt = Pf[: min(hi, length - 1) - lo]
+            left = (nxt.reshape(-1, n) @ phi_a.T).reshape(-1, n, n)  # P phi^T
+            pp = (left.transpose(0, 2, 1).reshape(-1, n) @ phi_a.T).reshape(-1, n, n) + q_a
+            P_pred[lo + 1 : lo + 1 + len(pp), s, s] = pp
+    return True

@@ -140,3 +140,26 @@ def test_one_epoch_sessions() -> None:
     z = np.zeros((1, 6))
     assert gain_schedule(QS.truth, np.ones(1), QS.white_var).epochs == 1
     assert filter_session(QS.truth, np.ones(1), z, QS.white_var).x.shape == (1, 12)
+
+
+def test_a_long_run_in_closed_form_equals_exact_steps_across_its_chunks() -> None:
+    """A run longer than the chunk its closed form is computed in (riccati._RUN_CHUNK): at
+    the chunks' seams P(k|k-1) is the prediction of P(k-1|k-1) and P(k|k) one exact step
+    from P(k-1|k-1), to the rounding of one step (n eps cond(P), as above)."""
+    from markovgps.core import riccati
+
+    design = QS.truth
+    T = 2 * riccati._RUN_CHUNK + 100
+    r = QS.white_var
+    schedule = gain_schedule(design, np.ones(T), r)
+    phi, q = design.transition(1.0)
+    eps = float(np.finfo(np.float64).eps)
+    n = design.n_states
+    for k in (riccati._RUN_CHUNK - 1, riccati._RUN_CHUNK, riccati._RUN_CHUNK + 1, T - 1):
+        P_prev = schedule.P_filt[k - 1]
+        _, P_pred, P_filt = covariance_step(phi, q, P_prev, design.H, r)
+        # the closed form's P is symmetric only to its rounding: eps cond(P) relative
+        rounding = n * eps * np.linalg.cond(P_prev)
+        gain = np.abs(phi).sum(axis=1).max() ** 2  # |Phi|_inf^2 bounds |Phi P Phi^T| / |P|
+        assert np.abs(schedule.P_pred[k] - P_pred).max() < rounding * gain * np.abs(P_prev).max()
+        assert np.abs(schedule.P_filt[k] - P_filt).max() < rounding * np.abs(P_filt).max()

@@ -243,3 +243,35 @@ def test_progress_is_shown_on_a_terminal_only() -> None:
         os.close(slave)
     assert re.search(r"replay: 1 epochs, 1970-01-01T00:00:00.000Z", shown)
     assert shown.endswith("\r\x1b[K")
+
+
+def test_smoothing_stores_per_axis_not_the_banks_matrices() -> None:
+    """The smoother's memory per epoch is what it needs for one axis of n states at a time
+    (Phi, P(k|k-1), P(k|k), C, Ps: five n x n, K: n x 2, three states of n, in float64),
+    not the bank's N x N matrices (N = 3 n: nine times as much per matrix)."""
+    import tracemalloc
+
+    from markovgps.core import riccati
+    from markovgps.daemon.commands.replay.session import FilterStep
+
+    fix_filter = make_filter(DEFAULTS)
+    design = fix_filter.design
+    n = design.n_per_axis
+    frame = LocalFrame(45.0, 7.0, 300.0)
+    rng = np.random.default_rng(11)
+    count = 12 * riccati._RUN_CHUNK  # many chunks of the closed form: its temporaries amortise
+    walk = np.cumsum(rng.normal(0.0, 0.05, (count, 3)), axis=0) + rng.normal(0.0, 1.0, (count, 3))
+    r = np.array([1.0, 0.01, 1.0, 0.01, 4.0, 0.04])
+    steps = [
+        FilterStep(1.0, np.array([e, 0.0, nn, 0.0, u, math.nan]), r, True, k == 0, frame)
+        for k, (e, nn, u) in enumerate(walk)
+    ]
+    tracemalloc.start()
+    try:
+        result = smooth_steps(design, steps)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert np.isfinite(result.smoothed).all()
+    needed = 8 * (5 * n * n + 2 * n + 3 * n)  # bytes per epoch, one axis at a time
+    assert peak / count < 1.5 * needed < 8 * 5 * (3 * n) ** 2

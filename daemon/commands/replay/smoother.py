@@ -18,15 +18,16 @@ filter re-anchors after 10 km) is moved into it through geodetic coordinates (ve
 rows as they are: the frames' rotation is neglected, as the filter does). The smoothed ENU
 positions go back to geodetic with that frame.
 
-Memory: the schedule keeps five N x N matrices per epoch (N = 12: about 6 kB per epoch,
-20 MB per hour of 1 Hz fixes).
+Memory: the axes are independent (the bank is block diagonal), so they are smoothed one at
+a time, and the stored schedule and smoother gains are per axis: n x n matrices (n = 4),
+not the bank's 12 x 12.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,13 +74,31 @@ def _measurements(steps: Sequence[FilterStep], frame: LocalFrame) -> FloatArray:
     return z
 
 
+def _smooth_axis(
+    axis: BankDesign, dt_s: FloatArray, z: FloatArray, r: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One axis over one segment: smoothed and forward position (T,) and smoothed position
+    variance (T,), from its 1-axis bank (``z``, ``r`` (T, 2): that axis's rows)."""
+    schedule = gain_schedule(axis, dt_s, r, ~np.isnan(z))
+    x_pred, x_filt = run_schedule(schedule, z)
+    gains = smoother_gains(schedule)
+    del schedule  # the forward covariances are in the gains now: free them first
+    x_smooth = smooth(gains, x_pred, x_filt)
+    return x_smooth[:, 0], x_filt[:, 0], gains.P_smooth[:, 0, 0]
+
+
 def smooth_steps(design: BankDesign, steps: Sequence[FilterStep]) -> SmoothedSteps:
-    """The RTS smoother over every segment of ``steps`` (see the module docstring)."""
+    """The RTS smoother over every segment of ``steps`` (see the module docstring).
+
+    The bank is block diagonal over its axes (MODEL.md section 5), so each axis is smoothed
+    on its own, one after the other: the stored schedule is n x n per epoch for one axis at a
+    time, not the bank's N x N.
+    """
     S = len(steps)
     out = np.full((S, 3), math.nan)
     fwd = np.full((S, 3), math.nan)
     sig = np.full((S, 3), math.nan)
-    pos = design.position_index
+    axes = [BankDesign((axis,), design.velocity) for axis in design.axes]
     for seg in segments(steps):
         part = steps[seg.start : seg.stop]
         frame = part[0].frame
@@ -88,14 +107,17 @@ def smooth_steps(design: BankDesign, steps: Sequence[FilterStep]) -> SmoothedSte
         z = _measurements(part, frame)
         dt_s = np.array([s.dt_s for s in part], dtype=np.float64)
         r = np.array([s.r for s in part], dtype=np.float64)
-        schedule = gain_schedule(design, dt_s, r, ~np.isnan(z))
-        x_pred, x_filt = run_schedule(schedule, z)
-        gains = smoother_gains(schedule)
-        x_smooth = smooth(gains, x_pred, x_filt)
-        for target, x in ((out, x_smooth), (fwd, x_filt)):
-            lat, lon, alt = frame.to_geodetic(x[:, pos[0]], x[:, pos[1]], x[:, pos[2]])
+        smoothed = np.empty((len(part), 3))
+        forward = np.empty((len(part), 3))
+        var = np.empty((len(part), 3))
+        for a, axis in enumerate(axes):
+            rows = slice(2 * a, 2 * a + 2)
+            smoothed[:, a], forward[:, a], var[:, a] = _smooth_axis(
+                axis, dt_s, z[:, rows], r[:, rows]
+            )
+        for target, x in ((out, smoothed), (fwd, forward)):
+            lat, lon, alt = frame.to_geodetic(x[:, 0], x[:, 1], x[:, 2])
             target[seg.start : seg.stop] = np.column_stack((lat, lon, alt))
-        var = gains.P_smooth[:, pos, pos]
         sig[seg.start : seg.stop] = np.sqrt(np.maximum(var, 0.0))
     return SmoothedSteps(out, fwd, sig)
 
@@ -105,29 +127,27 @@ def smooth_rows(
     rows: Sequence[ReplayRow],
     row_steps: Sequence[int | None],
     steps: Sequence[FilterStep],
-) -> list[ReplayRow]:
+) -> Iterator[ReplayRow]:
     """``rows`` with their ``smooth_*`` members from :func:`smooth_steps` (filtered rows
-    only; the height and its sigma only where the filtered fix has a height)."""
+    only; the height and its sigma only where the filtered fix has a height), one at a time:
+    the smoothed rows are not held all at once beside ``rows``."""
     if not steps:
-        return list(rows)
+        yield from rows
+        return
     result = smooth_steps(design, steps)
-    out: list[ReplayRow] = []
     for row, k in zip(rows, row_steps, strict=True):
         if k is None or not row.filtered or math.isnan(result.smoothed[k, 0]):
-            out.append(row)
+            yield row
             continue
         lat, lon, alt = (float(v) for v in result.smoothed[k])
         se, sn, su = (float(v) for v in result.sigma_m[k])
         vertical = row.alt_m is not None
-        out.append(
-            dataclasses.replace(
-                row,
-                smooth_lat_deg=lat,
-                smooth_lon_deg=lon,
-                smooth_alt_m=alt if vertical else None,
-                smooth_sigma_e_m=se,
-                smooth_sigma_n_m=sn,
-                smooth_sigma_u_m=su if vertical else None,
-            )
+        yield dataclasses.replace(
+            row,
+            smooth_lat_deg=lat,
+            smooth_lon_deg=lon,
+            smooth_alt_m=alt if vertical else None,
+            smooth_sigma_e_m=se,
+            smooth_sigma_n_m=sn,
+            smooth_sigma_u_m=su if vertical else None,
         )
-    return out
