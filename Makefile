@@ -7,6 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 RUN_STAMP := $(VENV)/.installed-run-stamp
 INSTALL_LOG := build/install.log
+EXTRAS := test,plots
 TYPETREE := build/typecheck/markovgps
 
 .PHONY: demo simulate test lint typecheck pytest bench clean venv
@@ -16,7 +17,7 @@ venv: $(STAMP)
 # pip's and setuptools' output goes to $(INSTALL_LOG); on a failure it is shown.
 # The package alone (what `make demo` needs), then the test and plot extras (`make test`).
 INSTALL = mkdir -p build; echo "markovgps: $(1), once (pip's log: $(INSTALL_LOG))"; \
-	{ $(2); } >> $(INSTALL_LOG) 2>&1 || { \
+	{ $(2); } > $(INSTALL_LOG) 2>&1 || { \
 	echo "markovgps: installing failed; $(INSTALL_LOG):" >&2; cat $(INSTALL_LOG) >&2; exit 1; }
 
 $(RUN_STAMP): pyproject.toml
@@ -26,7 +27,7 @@ $(RUN_STAMP): pyproject.toml
 
 $(STAMP): $(RUN_STAMP)
 	@$(call INSTALL,installing the test tools into $(VENV),\
-	$(BIN)/python -m pip install -e '.[test,plots]')
+	$(BIN)/python -m pip install -e '.[$(EXTRAS)]')
 	@touch $@
 
 # mypy cannot see through setuptools' editable import hook, so it checks the

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -302,8 +302,12 @@ def run_study(
     config: AdaptiveConfig | None = None,
     gate_probability: float | None = GATE_PROBABILITY,
     chunk: int = 25,
+    on_seeds: Callable[[int], None] | None = None,
 ) -> AdaptiveStudy:
-    """Simulate ``seeds`` for ``hours`` and score the adaptive filter from each guess."""
+    """Simulate ``seeds`` for ``hours`` and score the adaptive filter from each guess.
+
+    ``on_seeds(done)``: called before each chunk of seeds with the number done so far.
+    """
     if not seeds:
         raise ModelError("the study needs at least one seed")
     started = time.perf_counter()
@@ -337,6 +341,8 @@ def run_study(
     ]
     r = scenario.white_var
     for start in range(0, len(seeds), chunk):
+        if on_seeds is not None:
+            on_seeds(start)
         sims = simulate(
             truth,
             initial_covariance=P0,

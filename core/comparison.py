@@ -212,8 +212,13 @@ def compare(
     *,
     chunk: int = 50,
     tuned_position_var: FloatArray | None = None,
+    on_seeds: Callable[[int], None] | None = None,
 ) -> Comparison:
-    """Simulate ``seeds`` and score every filter of :data:`FILTERS` per axis."""
+    """Simulate ``seeds`` and score every filter of :data:`FILTERS` per axis.
+
+    ``chunk`` seeds are simulated at a time; ``on_seeds(done)`` is called before each chunk
+    and at the end with the number of seeds done (for a progress display).
+    """
     if not seeds:
         raise ModelError("compare needs at least one seed")
     truth = scenario.truth
@@ -237,6 +242,8 @@ def compare(
     per_seed_nees: dict[str, list[FloatArray]] = {f: [] for f in FILTERS}
     traces: dict[str, FloatArray] = {}
     for start in range(0, len(seeds), chunk):
+        if on_seeds is not None:
+            on_seeds(start)
         sims = scenario.sessions(seeds[start : start + chunk], T)
         x_true = sims.true_position_m(truth)
         errors: dict[str, FloatArray] = {"raw": sims.z[..., 0::2] - x_true}
@@ -258,6 +265,8 @@ def compare(
             if start == 0:
                 traces[name] = err[0]
 
+    if on_seeds is not None:
+        on_seeds(len(seeds))
     predicted: dict[str, FloatArray] = {
         "raw": np.array(
             [math.sqrt(e.sigma_u_m**2 + scenario.sigma_p_m**2) for e in scenario.errors]

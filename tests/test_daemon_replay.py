@@ -9,6 +9,7 @@ import math
 import os
 import pty
 import re
+import select
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
@@ -18,7 +19,8 @@ import pytest
 
 from markovgps.core.frames import LocalFrame
 from markovgps.daemon.commands.cli import main
-from markovgps.daemon.commands.replay.command import _Progress, session_uri
+from markovgps.daemon.commands.progress import Progress
+from markovgps.daemon.commands.replay.command import _row_time, session_uri
 from markovgps.daemon.commands.replay.session import ReplayRow, SessionReplay
 from markovgps.daemon.commands.replay.smoother import segments, smooth_steps
 from markovgps.daemon.config import DEFAULTS
@@ -232,16 +234,21 @@ def test_errors_name_the_problem(capsys: pytest.CaptureFixture[str], tmp_path: P
 
 def test_progress_is_shown_on_a_terminal_only() -> None:
     rows = [ReplayRow(float(t), 3, True, False, 1.0, 2.0, 3.0, 1.0, 2.0, 3.0) for t in range(3)]
-    assert list(_Progress(io.StringIO()).track(rows, "replay")) == rows  # not a tty: silent
+    silent = Progress("replay", io.StringIO())  # not a tty
+    assert list(silent.track(rows, detail=_row_time)) == rows
     master, slave = pty.openpty()
     try:
         with open(slave, "w", closefd=False) as stream:
-            assert list(_Progress(stream).track(rows, "replay")) == rows
-        shown = os.read(master, 4096).decode()
+            assert list(Progress("replay", stream).track(rows, detail=_row_time)) == rows
+        shown = ""
+        while not shown.endswith("\r\x1b[K") or len(shown) < 10:  # the pty may split writes
+            ready, _, _ = select.select([master], [], [], 5.0)
+            assert ready, shown
+            shown += os.read(master, 4096).decode()
     finally:
         os.close(master)
         os.close(slave)
-    assert re.search(r"replay: 1 epochs, 1970-01-01T00:00:00.000Z", shown)
+    assert re.search(r"replay: 1 epochs, \d+/s, 1970-01-01T00:00:00.000Z", shown)
     assert shown.endswith("\r\x1b[K")
 
 

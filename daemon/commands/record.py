@@ -12,11 +12,13 @@ from __future__ import annotations
 import argparse
 import logging
 import signal
+import sys
 import threading
 import time
 from types import FrameType
 
 from markovgps.core.errors import DeviceError, EndOfSourceError, MarkovGpsError
+from markovgps.daemon.commands.progress import Progress
 from markovgps.drivers.recording import Recorder, RecordingTee
 from markovgps.drivers.sources import EpochSource, open_source
 
@@ -103,18 +105,25 @@ def run(args: argparse.Namespace) -> int:
         log.error("%s", err)
         return 2
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    end_s = None if args.duration_s is None else time.monotonic() + args.duration_s
+    start_s = time.monotonic()
+    end_s = None if args.duration_s is None else start_s + args.duration_s
+    progress = Progress("record", sys.stderr, unit="bytes")
     status = 0
     try:
         tee.open()
         while not stop.is_set() and (end_s is None or time.monotonic() < end_s):
             tee.read(READ_TIMEOUT_S)
+            share = None
+            if args.duration_s is not None and args.duration_s > 0:
+                share = min(1.0, (time.monotonic() - start_s) / args.duration_s)
+            progress.update(recorder.data_bytes, share, f"{recorder.chunks} chunks")
     except EndOfSourceError:
         pass
     except (DeviceError, OSError) as err:  # OSError: the disk, or a rotated file existing
         log.error("%s", err)
         status = 1
     finally:
+        progress.done()
         tee.close()
         for signum, handler in previous.items():
             signal.signal(signum, handler)

@@ -15,6 +15,7 @@ from pathlib import Path
 from markovgps.core.adaptive_study import ADAPTIVE_SCENARIOS
 from markovgps.core.comparison import AXES, FILTERS, SCENARIOS, Comparison, compare
 from markovgps.daemon.commands.plotting import PlotsUnavailableError, pyplot
+from markovgps.daemon.commands.progress import Progress
 
 # Table 3 of the paper (standard deviations, m; its caption says variance).
 PAPER_TABLE3 = {
@@ -135,7 +136,16 @@ def run(args: argparse.Namespace) -> int:
     if args.scenario in ADAPTIVE_SCENARIOS:
         return run_adaptive(args)
     scenario = SCENARIOS[args.scenario]
-    result = compare(scenario, list(range(args.seed, args.seed + args.seeds)))
+    progress = Progress("simulate", sys.stderr, unit="seeds")
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    # on a terminal, chunks of 10 seeds let the line move (the results do not depend on it)
+    result = compare(
+        scenario,
+        seeds,
+        chunk=10 if progress.active else 50,
+        on_seeds=lambda done: progress.update(done, done / len(seeds)),
+    )
+    progress.done()
     if args.json:
         print(json.dumps(to_json(result)))
     else:
@@ -157,7 +167,15 @@ def run_adaptive(args: argparse.Namespace) -> int:
         print("markovgps simulate: --plot is not available for adaptive scenarios", file=sys.stderr)
         return 2
     base = SCENARIOS[ADAPTIVE_SCENARIOS[args.scenario]]
-    study = run_study(base, list(range(args.seed, args.seed + args.seeds)))
+    progress = Progress("simulate", sys.stderr, unit="seeds")
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    study = run_study(
+        base,
+        seeds,
+        chunk=5 if progress.active else 25,
+        on_seeds=lambda done: progress.update(done, done / len(seeds)),
+    )
+    progress.done()
     if args.json:
         print(json.dumps(study_json(args.scenario, study)))
     else:

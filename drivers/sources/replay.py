@@ -23,6 +23,7 @@ passes), so times never run backwards. After the last pass ``read`` raises
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import logging
 import math
@@ -66,6 +67,8 @@ class ReplaySource(ByteSource):
         self._body_offset = 0  # bytes of gpsd-log header before the body
         self.torn_bytes = 0
         self.skipped_bytes = 0
+        self._sizes: dict[str, int] = {}  # stored (compressed) size of each file
+        self._bytes_before = 0  # stored bytes of the files before the open one, this pass
 
     @property
     def path(self) -> str:
@@ -74,6 +77,21 @@ class ReplaySource(ByteSource):
     @property
     def live(self) -> bool:
         return False
+
+    @property
+    def fraction_done(self) -> float | None:
+        """The share of the replay delivered so far (0..1), from the position in the stored
+        file(s); None for a replay that loops forever or before :meth:`open`."""
+        loop = self._settings.loop
+        total = sum(self._sizes.values())
+        if loop is None or total == 0:
+            return None
+        position = self._bytes_before
+        if self._file is not None:
+            raw = getattr(self._file, "fileobj", None) or self._file  # a gzip file's own file
+            with contextlib.suppress(OSError, ValueError):  # closed under us
+                position += raw.tell()
+        return min(1.0, (self.passes + min(1.0, position / total)) / loop)
 
     @property
     def date_text(self) -> str | None:
@@ -106,6 +124,12 @@ class ReplaySource(ByteSource):
             self.header, self._body_offset = _parse_log_header(head)
         else:
             self.kind = "capture"
+        self._sizes = {}
+        for part in self._settings.paths:
+            try:
+                self._sizes[part] = Path(part).stat().st_size
+            except OSError:
+                self._sizes[part] = 0
         self._clock.reset()
         self.passes = 0
         self._items = self._all_passes()
@@ -198,6 +222,8 @@ class ReplaySource(ByteSource):
         if self._file is not None:
             self._file.close()
         path = self._settings.path if path is None else path
+        parts = self._settings.paths
+        self._bytes_before = sum(self._sizes.get(p, 0) for p in parts[: parts.index(path)])
         try:
             self._file = open_session_file(path)
         except OSError as err:

@@ -17,9 +17,10 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING
 
 from markovgps.core.errors import MarkovGpsError, ProtocolError
+from markovgps.daemon.commands.progress import Progress
 
 if TYPE_CHECKING:  # the computation (scipy) is imported by run(), not by `markovgps --help`
     from markovgps.core.calibration import AxisCalibration, SessionCalibration
@@ -28,6 +29,8 @@ log = logging.getLogger(__name__)
 
 Fix = tuple[float, float, float, float]  # time_s, lat_deg, lon_deg, alt_m
 CSV_COLUMNS = ("time_s", "lat_deg", "lon_deg", "alt_m")
+#: A log's bytes go to the decoder this many at a time (so that progress can move).
+_DECODE_PIECE_BYTES = 1 << 20
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -131,7 +134,7 @@ def _fix_of(report: object) -> Fix | None:
     return (float(time_s), float(report.lat_deg), float(report.lon_deg), float(alt))  # type: ignore[attr-defined]
 
 
-def _read_device(uri: str, duration_s: float | None) -> list[Fix]:
+def _read_device(uri: str, duration_s: float | None, progress: Progress | None = None) -> list[Fix]:
     """Fixes from a live or replayed source, until it ends, ``duration_s`` or Ctrl-C."""
     import time
 
@@ -143,7 +146,8 @@ def _read_device(uri: str, duration_s: float | None) -> list[Fix]:
     source = open_source(uri)
     decoder = StreamDecoder(source.path)
     reports: list[object] = []
-    deadline = None if duration_s is None else time.monotonic() + duration_s
+    start_s = time.monotonic()
+    deadline = None if duration_s is None else start_s + duration_s
     source.open()
     try:
         while deadline is None or time.monotonic() < deadline:
@@ -155,6 +159,10 @@ def _read_device(uri: str, duration_s: float | None) -> list[Fix]:
                 reports.extend(decoder.feed(item.data, item.rx_time_s))
             elif item is not None:
                 reports.append(item)
+            if progress is not None:
+                elapsed_s = time.monotonic() - start_s
+                share = None if duration_s is None else min(1.0, elapsed_s / duration_s)
+                progress.update(len(reports), share)
     except KeyboardInterrupt:
         log.info("%s: stopped by Ctrl-C; calibrating what was read", uri)
     finally:
@@ -163,15 +171,24 @@ def _read_device(uri: str, duration_s: float | None) -> list[Fix]:
     return [f for f in map(_fix_of, reports) if f is not None]
 
 
-def _decode_file(path: Path) -> list[Fix]:
+def _decode_file(path: Path, progress: Progress | None = None) -> list[Fix]:
     """Fixes of a receiver log or one of our recordings, through the stream decoder."""
     from markovgps.drivers.decoder import StreamDecoder, read_session_file
 
     date_hint, chunks = read_session_file(path)
     decoder = StreamDecoder(str(path), date_hint)
     reports: list[object] = []
-    for data, rx_time_s in chunks:
-        reports.extend(decoder.feed(data, rx_time_s))
+    pending = list(chunks)
+    total = max(1, sum(len(data) for data, _ in pending))
+    fed = 0
+    for data, rx_time_s in pending:
+        # a log is one chunk: fed in pieces (as a stream would be) so that progress moves
+        for at in range(0, max(len(data), 1), _DECODE_PIECE_BYTES):
+            piece = data[at : at + _DECODE_PIECE_BYTES]
+            reports.extend(decoder.feed(piece, rx_time_s))
+            fed += len(piece)
+            if progress is not None:
+                progress.update(len(reports), fed / total)
     reports.extend(decoder.flush())
     fixes: list[Fix] = []
     undated = 0
@@ -186,7 +203,9 @@ def _decode_file(path: Path) -> list[Fix]:
     return fixes
 
 
-def load_fixes(session: str, duration_s: float | None = None) -> Sequence[Fix]:
+def load_fixes(
+    session: str, duration_s: float | None = None, progress: Progress | None = None
+) -> Sequence[Fix]:
     """The fixes (time_s, lat_deg, lon_deg, alt_m) of a session file or device URI.
 
     A ``.csv`` file is read as CSV; other files go through
@@ -196,11 +215,11 @@ def load_fixes(session: str, duration_s: float | None = None) -> Sequence[Fix]:
     path = Path(session)
     if not path.is_file():
         if ":" in session:  # a device URI: serial:, usb:, tcp://, gpsd://, replay:, sim:
-            return _read_device(session, duration_s)
+            return _read_device(session, duration_s, progress)
         raise ProtocolError(f"{session}: not a file (and not a device URI)")
     if path.suffix.lower() == ".csv":
         return _read_csv(path)
-    return _decode_file(path)
+    return _decode_file(path, progress)
 
 
 def _pair(values: tuple[float, float]) -> list[float]:
@@ -302,24 +321,6 @@ def format_table(result: SessionCalibration) -> str:
     return "\n".join(lines)
 
 
-class _Progress:
-    """One updating status line on stderr, shown only when stderr is a terminal."""
-
-    def __init__(self, stream: TextIO) -> None:
-        self.stream = stream
-        self.active = stream.isatty()
-
-    def show(self, text: str) -> None:
-        if self.active:
-            self.stream.write(f"\r\x1b[Kcalibrate: {text}")
-            self.stream.flush()
-
-    def done(self) -> None:
-        if self.active:
-            self.stream.write("\r\x1b[K")
-            self.stream.flush()
-
-
 def run(args: argparse.Namespace) -> int:
     """Run ``markovgps calibrate``; returns the exit status."""
     # The computation imports scipy; keep it off `markovgps --help` and the daemon's path.
@@ -328,10 +329,10 @@ def run(args: argparse.Namespace) -> int:
         error_series,
     )
 
-    progress = _Progress(sys.stderr)
+    progress = Progress("calibrate", sys.stderr, unit="reports")
     try:
         progress.show(f"reading {args.session}")
-        fixes = load_fixes(args.session, args.duration_s)
+        fixes = load_fixes(args.session, args.duration_s, progress)
         if not fixes:
             raise ProtocolError(f"{args.session}: no fixes with a time and a position")
         times, lats, lons, alts = zip(*fixes, strict=True)

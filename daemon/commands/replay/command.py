@@ -26,12 +26,12 @@ import dataclasses
 import glob
 import math
 import sys
-import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING
 
 from markovgps.core.errors import MarkovGpsError
+from markovgps.daemon.commands.progress import Progress
 from markovgps.daemon.config import (
     EX_CONFIG,
     ConfigInvalidError,
@@ -48,8 +48,6 @@ from markovgps.drivers.sources.uri import (
 
 if TYPE_CHECKING:
     from markovgps.daemon.commands.replay.session import ReplayRow
-
-PROGRESS_INTERVAL_S = 0.25
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -126,31 +124,11 @@ def never_ends(uri: DeviceUri) -> bool:
     return isinstance(s, SimSettings) or (isinstance(s, ReplaySettings) and s.loop is None)
 
 
-class _Progress:
-    """One status line on stderr, updated at most every PROGRESS_INTERVAL_S, if a terminal."""
+def _row_time(row: ReplayRow) -> str:
+    """The row's time as the progress line's note."""
+    from markovgps.daemon.service.gpsd_json import iso8601_ms
 
-    def __init__(self, stream: TextIO) -> None:
-        self.stream = stream
-        self.active = stream.isatty()
-        self._last_s = 0.0
-
-    def track(self, rows: Iterable[ReplayRow], label: str) -> Iterator[ReplayRow]:
-        from markovgps.daemon.service.gpsd_json import iso8601_ms
-
-        for n, row in enumerate(rows, 1):
-            now = time.monotonic()
-            if self.active and now - self._last_s >= PROGRESS_INTERVAL_S:
-                self._last_s = now
-                when = "" if row.time_s is None else f", {iso8601_ms(row.time_s)}"
-                self.stream.write(f"\r\x1b[K{label}: {n} epochs{when}")
-                self.stream.flush()
-            yield row
-        self.done()
-
-    def done(self) -> None:
-        if self.active:
-            self.stream.write("\r\x1b[K")
-            self.stream.flush()
+    return "" if row.time_s is None else iso8601_ms(row.time_s)
 
 
 def _error(text: str, status: int = 2) -> int:
@@ -189,8 +167,11 @@ def run(args: argparse.Namespace) -> int:
         replay.open()
     except MarkovGpsError as exc:
         return _error(str(exc))
-    progress = _Progress(sys.stderr)
-    rows: Iterable[ReplayRow] = progress.track(replay.rows(), "replay")
+    progress = Progress("replay", sys.stderr)
+    # a replayed file knows the share read (percentage and ETA); other sources: counts
+    rows: Iterable[ReplayRow] = progress.track(
+        replay.rows(), lambda: getattr(source, "fraction_done", None), _row_time
+    )
     if args.smooth:
         collected = list(rows)
         # the model the filter has at the end: the configured one, or what it learned
