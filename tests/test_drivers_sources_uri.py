@@ -123,3 +123,9 @@ def test_sim_hook_reports_a_missing_simulator() -> None:
             open_source("sim:?seed=1")
     else:  # the simulator exists: it must build a non-live source
         assert not open_source("sim:?seed=1").live
+
+
+def test_a_bare_device_path_is_a_serial_uri() -> None:
+    uri = parse("/dev/ttyUSB0?baud=4800")
+    assert uri.scheme == "serial" and uri.text == "serial:/dev/ttyUSB0?baud=4800"
+    assert isinstance(uri.settings, SerialSettings) and uri.settings.path == "/dev/ttyUSB0"

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 
 from markovgps.core.errors import MarkovGpsError, ProtocolError
 from markovgps.daemon.commands.progress import Progress
+from markovgps.drivers.sources.uri import DEVICE_FOLDER
 
 if TYPE_CHECKING:  # the computation (scipy) is imported by run(), not by `markovgps --help`
     from markovgps.core.calibration import AxisCalibration, SessionCalibration
@@ -214,7 +215,8 @@ def load_fixes(
     """
     path = Path(session)
     if not path.is_file():
-        if ":" in session:  # a device URI: serial:, usb:, tcp://, gpsd://, replay:, sim:
+        # a device URI (serial:, usb:, tcp://, gpsd://, replay:, sim:) or a bare /dev/ path
+        if ":" in session or session.startswith(DEVICE_FOLDER):
             return _read_device(session, duration_s, progress)
         raise ProtocolError(f"{session}: not a file (and not a device URI)")
     if path.suffix.lower() == ".csv":
