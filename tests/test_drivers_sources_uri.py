@@ -76,7 +76,7 @@ def test_replay_and_sim() -> None:
     ("text", "message"),
     [
         ("bogus:/dev/x", "valid schemes: serial:, usb:, tcp:, gpsd:, replay:, sim:"),
-        ("/dev/ttyUSB0", "unknown device URI scheme"),
+        ("ttyUSB0", "unknown device URI scheme"),  # a bare /dev/ path is serial: (below)
         ("serial:/dev/x?speed=9600", "valid options: baud, parity, stopbits, bytesize"),
         ("serial:/dev/x?baud=fast", "bad value 'fast' for option 'baud'"),
         ("serial:/dev/x?baud=0", "positive integer"),
