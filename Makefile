@@ -25,9 +25,12 @@ $(RUN_STAMP): pyproject.toml
 	$(BIN)/python -m pip install --upgrade pip && $(BIN)/python -m pip install -e .)
 	@touch $@
 
+# asyncio-gpsd-client pins pydantic < 2, gpsd-client-async needs 2: the tests run the
+# former's models through pydantic 2's own v1 API, so it goes in without its pins
 $(STAMP): $(RUN_STAMP)
 	@$(call INSTALL,installing the test tools into $(VENV),\
-	$(BIN)/python -m pip install -e '.[$(EXTRAS)]')
+	$(BIN)/python -m pip install -e '.[$(EXTRAS)]' && \
+	$(BIN)/python -m pip install --no-deps 'asyncio-gpsd-client==0.2.2')
 	@touch $@
 
 # mypy cannot see through setuptools' editable import hook, so it checks the

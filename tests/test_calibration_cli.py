@@ -18,6 +18,7 @@ from markovgps.core.frames import LocalFrame
 from markovgps.daemon.commands import cli
 from markovgps.daemon.commands.calibrate import command as calibrate_cmd
 from markovgps.daemon.commands.calibrate import plots as calibration_plots
+from markovgps.daemon.commands.progress import Progress
 
 HOURS = 6
 
@@ -181,12 +182,12 @@ def test_missing_matplotlib_names_the_extra(
 
 def test_progress_only_on_a_terminal() -> None:
     quiet = io.StringIO()
-    calibrate_cmd._Progress(quiet).show("axis east")
+    Progress("calibrate", quiet).show("axis east")
     assert quiet.getvalue() == ""
     leader, follower = os.openpty()
     try:
         with os.fdopen(follower, "w", closefd=False) as tty:
-            progress = calibrate_cmd._Progress(tty)
+            progress = Progress("calibrate", tty)
             progress.show("axis east (1/3)")
             progress.done()
         assert b"axis east (1/3)" in os.read(leader, 4096)

@@ -20,11 +20,12 @@ import pytest
 from markovgps.core.frames import LocalFrame
 from markovgps.daemon.commands.cli import main
 from markovgps.daemon.commands.progress import Progress
-from markovgps.daemon.commands.replay.command import _row_time, session_uri
+from markovgps.daemon.commands.replay.command import _row_time
 from markovgps.daemon.commands.replay.session import ReplayRow, SessionReplay
 from markovgps.daemon.commands.replay.smoother import segments, smooth_steps
 from markovgps.daemon.config import DEFAULTS
-from markovgps.daemon.service.service import make_filter
+from markovgps.daemon.tracking.build import filter_from_config
+from markovgps.daemon.tracking.session import session_uri
 from markovgps.drivers.recording import RecordingWriter
 from markovgps.drivers.sources import open_source
 from markovgps.drivers.sources.base import Chunk
@@ -171,7 +172,7 @@ def test_smoothing_a_long_simulated_session_beats_filtering(
 def test_the_smoothers_forward_pass_is_the_online_filter() -> None:
     """The recorded (dt, z, R) are what the daemon's filter used: re-running them through the
     gain schedule gives the filter's own fixes; the smoother's sigma is never larger."""
-    fix_filter = make_filter(DEFAULTS)
+    fix_filter = filter_from_config(DEFAULTS)
     session = SessionReplay(
         open_source(session_uri("sim:?seed=5&motion=static")),
         fix_filter,
@@ -261,7 +262,7 @@ def test_smoothing_stores_per_axis_not_the_banks_matrices() -> None:
     from markovgps.core import riccati
     from markovgps.daemon.commands.replay.session import FilterStep
 
-    fix_filter = make_filter(DEFAULTS)
+    fix_filter = filter_from_config(DEFAULTS)
     design = fix_filter.design
     n = design.n_per_axis
     frame = LocalFrame(45.0, 7.0, 300.0)

@@ -1,17 +1,22 @@
 """``markovgps decode FILE``: a recording's epochs as gpsd TPV JSON, one object per line.
 
-The file goes through the daemon's own framer and decoders
-(:class:`markovgps.drivers.decoder.StreamDecoder`), unfiltered. Accepted inputs: a
-gpsd-style ``.log`` (``#`` header, then raw bytes; ``# Date:`` seeds the date), one of our
-own recordings (:mod:`markovgps.drivers.recording`, replayed with its receive times), or a
-plain capture of receiver bytes; any of them gzip-compressed (``.gz``), read as it is.
-A file that gives no epoch at all is reported on stderr, with exit status 1.
+The file goes through the tracking layer without a filter
+(:class:`markovgps.daemon.tracking.stream.FixStream`: the daemon's own framer and decoders).
+Accepted inputs: a gpsd-style ``.log`` (``#`` header, then raw bytes; ``# Date:`` seeds the
+date), one of our own recordings (:mod:`markovgps.drivers.recording`, replayed with its
+receive times), or a plain capture of receiver bytes; any of them gzip-compressed (``.gz``),
+read as it is. A file that gives no epoch at all is reported on stderr, with exit status 1.
 
-The TPV reports what the receiver said: time, mode, status, lat, lon, altHAE/altMSL/geoidSep
-as given, speed, track, climb (velocity members when the receiver sent a vector). Members
-gpsd computes itself (``eph``/``epv``/``sep`` from DOP times a constant, ``ept``, magnetic
-track, a geoid model, HAE from MSL) are left out. An epoch with GST sigmas is followed by a
-GST object. With ``--counters`` the decoder's counters are written to stderr at the end.
+The TPV reports what the receiver said and what follows from it exactly: time, mode, status,
+lat, lon, altHAE/altMSL/geoidSep (the missing height from the other and the separation, as gpsd
+computes it), speed, track, the magnetic variation the receiver gave (``magvar``, and
+``magtrack`` from it), climb (velocity members when the receiver sent a vector). Where the
+receiver sent GST, ``epx``/``epy``/``epv``/``eph``/``sep`` are its figures at 95 % (1.96 sigma
+per axis, the 95 % circle and sphere of its covariance; gpsd prints DOP times a constant
+instead). Members only gpsd's own models give (ep* from DOPs, ``ept``, ``eps``/``epc``, a geoid
+or magnetic model) are left out. A GST object follows the TPV of an epoch with GST sigmas and
+a SKY object each satellite view, in gpsd's order. With ``--counters`` the decoder's counters
+are written to stderr at the end.
 """
 
 from __future__ import annotations
@@ -22,12 +27,17 @@ from datetime import date
 from pathlib import Path
 from typing import TextIO
 
+from markovgps.core.errors import MarkovGpsError
 from markovgps.daemon.service import gpsd_json
-from markovgps.drivers.decoder import StreamDecoder, read_session_file
+from markovgps.daemon.tracking.fix import SmoothedFix
+from markovgps.daemon.tracking.session import open_session
+from markovgps.daemon.tracking.stream import FixStream
 from markovgps.drivers.epoch import Epoch
+from markovgps.drivers.sky import Sky
 
 # TPV members that gpsd derives with its own models rather than reads from the receiver.
-_DERIVED_MEMBERS = ("ept", "eph", "epv", "sep", "epx", "epy", "eps", "epd", "epc")
+_MODEL_MEMBERS = ("ept", "eps", "epd", "epc")
+_DOP_MEMBERS = ("eph", "epv", "sep", "epx", "epy")  # from the receiver's GST, else left out
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -44,53 +54,53 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def tpv_as_received(epoch: Epoch) -> dict[str, object]:
-    """gpsd's TPV for ``epoch`` without the members gpsd derives itself."""
-    tpv = gpsd_json.tpv_object(epoch)
-    for name in _DERIVED_MEMBERS:
+    """gpsd's TPV for ``epoch`` without the members only gpsd's models give (module docstring)."""
+    sigmas = epoch.sigmas
+    uncertainty = None if sigmas is None else gpsd_json.uncertainty_from_sigmas(sigmas)
+    tpv = gpsd_json.tpv_object(epoch, uncertainty=uncertainty)
+    for name in _MODEL_MEMBERS if uncertainty is not None else _MODEL_MEMBERS + _DOP_MEMBERS:
         tpv.pop(name, None)
-    if "lat" in tpv:
-        tpv["altHAE"] = epoch.alt_hae_m
-        tpv["altMSL"] = epoch.alt_msl_m
-        tpv["alt"] = epoch.alt_msl_m if epoch.alt_msl_m is not None else epoch.alt_hae_m
-        if "geoidSep" in tpv or epoch.geoid_sep_m is not None:
-            tpv["geoidSep"] = epoch.geoid_sep_m
+    if "lat" in tpv and "geoidSep" not in tpv and epoch.geoid_sep_m is not None:
+        tpv["geoidSep"] = epoch.geoid_sep_m  # a 2-D fix's separation, as the receiver sent it
     return tpv
 
 
 def run(args: argparse.Namespace) -> int:
     path: Path = args.file
-    try:
-        date_hint, chunks = read_session_file(path)
-    except OSError as exc:
-        print(f"markovgps decode: {path}: {exc.strerror or exc}", file=sys.stderr)
+    if not path.is_file():
+        print(f"markovgps decode: {path}: no such file", file=sys.stderr)
         return 2
-    if args.date is not None:
-        date_hint = args.date
-    decoder = StreamDecoder(str(path), date_hint)
+    stream = FixStream(open_session(str(path)))
+    try:
+        stream.open()
+    except MarkovGpsError as exc:
+        print(f"markovgps decode: {exc}", file=sys.stderr)
+        return 2
+    if args.date is not None:  # the command line wins over the log's header
+        stream.decoder.set_date_hint(args.date)
     out = sys.stdout
     epochs = 0
-    for data, rx_time_s in chunks:
-        epochs += _write(decoder.feed(data, rx_time_s), out)
-    epochs += _write(decoder.flush(), out)
+    for output in stream.run():
+        if isinstance(output, SmoothedFix):
+            epochs += 1
+            _write(output.raw, out)
+        elif isinstance(output, Sky):
+            sky = gpsd_json.sky_object(output)
+            if sky is not None:
+                out.write(gpsd_json.dumps(sky) + "\n")
     if args.counters:
-        print(decoder.counters, file=sys.stderr)
+        print(stream.decoder_counters, file=sys.stderr)
     if epochs == 0:
-        print(f"markovgps decode: {path}: no epoch decoded ({decoder.counters})", file=sys.stderr)
+        counters = stream.decoder_counters
+        print(f"markovgps decode: {path}: no epoch decoded ({counters})", file=sys.stderr)
         return 1
     return 0
 
 
-def _write(reports: list[object], out: TextIO) -> int:
-    """Write the epochs among ``reports`` (TPV, and GST where it has sigmas); their count."""
+def _write(epoch: Epoch, out: TextIO) -> None:
     write = out.write
-    epochs = 0
-    for report in reports:
-        if not isinstance(report, Epoch):
-            continue
-        epochs += 1
-        write(gpsd_json.dumps(tpv_as_received(report)) + "\n")
-        if report.sigmas is not None:
-            gst = gpsd_json.gst_object(report.sigmas, device=report.device, time_s=report.time_s)
-            if gst is not None:
-                write(gpsd_json.dumps(gst) + "\n")
-    return epochs
+    write(gpsd_json.dumps(tpv_as_received(epoch)) + "\n")
+    if epoch.sigmas is not None:
+        gst = gpsd_json.gst_object(epoch.sigmas, device=epoch.device, time_s=epoch.time_s)
+        if gst is not None:
+            write(gpsd_json.dumps(gst) + "\n")

@@ -17,7 +17,11 @@ while ``fileno()`` has a descriptor):
   ``loop.add_reader``; ``None`` when the OS gives none (USB, replay) or the source is closed.
   It can change after a reopen, so query it again after a state change;
 * ``live`` is False for replays and simulations (the daemon then reports TPV status 8);
-* ``path`` is the string shown as gpsd's DEVICE ``path``.
+* ``path`` is the string shown as gpsd's DEVICE ``path``; ``serial_line`` the line settings
+  it shows (``PTY_LINE`` for a replay or a simulation, as behind gpsfake's pty);
+* optional capabilities, with defaults here: ``date_hint`` (the day a replayed session was
+  recorded, for two-digit years and GPS week rollovers) and ``has_truth`` / ``truth(time_s)``
+  (where a simulated antenna really was).
 
 A :class:`ByteSource` yields :class:`Chunk` values (raw receiver bytes, never parsed here); an
 :class:`EpochSource` yields :class:`~markovgps.drivers.epoch.Epoch` values directly (an
@@ -30,10 +34,16 @@ import abc
 import threading
 import time
 from dataclasses import dataclass
+from datetime import date
 from types import TracebackType
 from typing import Protocol, Self
 
 from ..epoch import Epoch
+from .uri import LineSettings
+
+# What gpsfake's pty reports (its default ``--speed`` 4800, 8N1): the serial line a replay or a
+# simulation shows in gpsd's DEVICE, as gpsd fed by gpsfake would show it.
+PTY_LINE = LineSettings(baud=4800, parity="N", stopbits=1.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,6 +109,29 @@ class SourceBase(abc.ABC):
         """False for replays and simulations."""
         return True
 
+    @property
+    def date_hint(self) -> date | None:
+        """The day the session was recorded, when the source knows it (a replayed gpsd log's
+        ``# Date:``); None for live receivers, which say the date themselves."""
+        return None
+
+    @property
+    def has_truth(self) -> bool:
+        """True when :meth:`truth` knows where the antenna was (a simulated source)."""
+        return False
+
+    def truth(self, time_s: float) -> tuple[float, float, float] | None:
+        """Where the antenna really was at epoch time ``time_s`` (POSIX s), as (lat_deg,
+        lon_deg, height above the ellipsoid m): known only to a simulated source."""
+        del time_s
+        return None
+
+    @property
+    def serial_line(self) -> LineSettings | None:
+        """The serial line's settings (DEVICE ``bps``/``parity``/``stopbits``); None when the
+        source is no serial line (TCP, gpsd), as gpsd leaves those members out then."""
+        return None
+
     @abc.abstractmethod
     def open(self) -> None:
         """Acquire the device; raises DeviceError (DeviceLostError if it may come back)."""
@@ -145,3 +178,35 @@ class EpochSource(SourceBase):
     @abc.abstractmethod
     def read(self, timeout_s: float) -> Epoch | None:
         """The next epoch, or None after ``timeout_s`` seconds without one."""
+
+
+class WrappedByteSource(ByteSource):
+    """A byte source around another one (``inner``): what describes the device (path,
+    liveness, date hint, truth) is the inner source's. Subclasses add behaviour to
+    ``open``/``read``/``close``."""
+
+    def __init__(self, inner: ByteSource) -> None:
+        self._inner = inner
+
+    @property
+    def path(self) -> str:
+        return self._inner.path
+
+    @property
+    def live(self) -> bool:
+        return self._inner.live
+
+    @property
+    def date_hint(self) -> date | None:
+        return self._inner.date_hint
+
+    @property
+    def has_truth(self) -> bool:
+        return self._inner.has_truth
+
+    def truth(self, time_s: float) -> tuple[float, float, float] | None:
+        return self._inner.truth(time_s)
+
+    @property
+    def serial_line(self) -> LineSettings | None:
+        return self._inner.serial_line

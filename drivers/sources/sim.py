@@ -32,8 +32,8 @@ from markovgps.core.models import ErrorModel, VehicleModel
 from markovgps.core.simulation import StreamingSimulator, truth_prior_covariance
 
 from ..nmea_out import gga_sentence, gst_sentence, rmc_sentence
-from .base import ByteSource, Chunk, Clock, MonotonicClock
-from .uri import DeviceUri, SimSettings
+from .base import PTY_LINE, ByteSource, Chunk, Clock, MonotonicClock
+from .uri import LineSettings, SimSettings
 
 #: The simulated site (lat_deg, lon_deg, height above the ellipsoid m) and its geoid separation.
 SIM_SITE = (48.148600, 11.567900, 520.0)
@@ -88,6 +88,10 @@ class SimSource(ByteSource):
     def live(self) -> bool:
         return False
 
+    @property
+    def serial_line(self) -> LineSettings:
+        return PTY_LINE
+
     def open(self) -> None:
         white = np.empty(6)
         white[0::2] = np.square(SIM_WHITE_SIGMA_M)
@@ -108,6 +112,10 @@ class SimSource(ByteSource):
     def close(self) -> None:
         self._sim = None
         self._clock.interrupt()
+
+    @property
+    def has_truth(self) -> bool:
+        return True
 
     def truth(self, time_s: float) -> tuple[float, float, float] | None:
         """True (lat_deg, lon_deg, height above the ellipsoid m) of a recent epoch, or None."""
@@ -180,9 +188,3 @@ class SimSource(ByteSource):
             )
         )
         return sentences, time_s
-
-
-def open_sim_source(uri: DeviceUri) -> SimSource:
-    """The factory :mod:`markovgps.drivers.sources` calls for ``sim:`` URIs."""
-    assert isinstance(uri.settings, SimSettings)
-    return SimSource(uri.settings)

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 
 from markovgps.core.errors import MarkovGpsError, ProtocolError
 from markovgps.daemon.commands.progress import Progress
+from markovgps.drivers.epoch import Epoch
 from markovgps.drivers.sources.uri import DEVICE_FOLDER
 
 if TYPE_CHECKING:  # the computation (scipy) is imported by run(), not by `markovgps --help`
@@ -30,8 +31,6 @@ log = logging.getLogger(__name__)
 
 Fix = tuple[float, float, float, float]  # time_s, lat_deg, lon_deg, alt_m
 CSV_COLUMNS = ("time_s", "lat_deg", "lon_deg", "alt_m")
-#: A log's bytes go to the decoder this many at a time (so that progress can move).
-_DECODE_PIECE_BYTES = 1 << 20
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -121,86 +120,49 @@ def _read_csv(path: Path) -> list[Fix]:
     return fixes
 
 
-def _fix_of(report: object) -> Fix | None:
+def _fix_of(epoch: Epoch) -> Fix | None:
     """(time_s, lat, lon, height) of an epoch with a position, a time and a height."""
-    if not getattr(report, "has_position", False):
+    height = epoch.height_m
+    if not epoch.has_position or epoch.time_s is None or height is None:
         return None
-    time_s = getattr(report, "time_s", None)
-    alt = getattr(report, "alt_hae_m", None)
-    msl, sep = getattr(report, "alt_msl_m", None), getattr(report, "geoid_sep_m", None)
-    if alt is None and msl is not None:
-        alt = msl + sep if sep is not None else msl
-    if time_s is None or alt is None:
-        return None
-    return (float(time_s), float(report.lat_deg), float(report.lon_deg), float(alt))  # type: ignore[attr-defined]
+    assert epoch.lat_deg is not None and epoch.lon_deg is not None
+    return (epoch.time_s, epoch.lat_deg, epoch.lon_deg, height)
 
 
-def _read_device(uri: str, duration_s: float | None, progress: Progress | None = None) -> list[Fix]:
-    """Fixes from a live or replayed source, until it ends, ``duration_s`` or Ctrl-C."""
+def _read_session(
+    session: str, duration_s: float | None, progress: Progress | None = None
+) -> list[Fix]:
+    """Fixes of a recorded file or a device URI through the tracking layer (no filter),
+    until the source ends, ``duration_s`` passes, or Ctrl-C; ``progress`` shows how far
+    (the share of a file read, or of ``duration_s``; else the count)."""
     import time
 
-    from markovgps.core.errors import EndOfSourceError
-    from markovgps.drivers.decoder import StreamDecoder
-    from markovgps.drivers.sources import open_source
-    from markovgps.drivers.sources.base import Chunk
+    from markovgps.daemon.tracking.fix import SmoothedFix
+    from markovgps.daemon.tracking.session import open_session
+    from markovgps.daemon.tracking.stream import FixStream
 
-    source = open_source(uri)
-    decoder = StreamDecoder(source.path)
-    reports: list[object] = []
+    source = open_session(session)
+    stream = FixStream(source)
+    stream.open()
     start_s = time.monotonic()
-    deadline = None if duration_s is None else start_s + duration_s
-    source.open()
-    try:
-        while deadline is None or time.monotonic() < deadline:
-            try:
-                item = source.read(0.5)
-            except EndOfSourceError:
-                break
-            if isinstance(item, Chunk):
-                reports.extend(decoder.feed(item.data, item.rx_time_s))
-            elif item is not None:
-                reports.append(item)
-            if progress is not None:
-                elapsed_s = time.monotonic() - start_s
-                share = None if duration_s is None else min(1.0, elapsed_s / duration_s)
-                progress.update(len(reports), share)
-    except KeyboardInterrupt:
-        log.info("%s: stopped by Ctrl-C; calibrating what was read", uri)
-    finally:
-        source.close()
-    reports.extend(decoder.flush())
-    return [f for f in map(_fix_of, reports) if f is not None]
-
-
-def _decode_file(path: Path, progress: Progress | None = None) -> list[Fix]:
-    """Fixes of a receiver log or one of our recordings, through the stream decoder."""
-    from markovgps.drivers.decoder import StreamDecoder, read_session_file
-
-    date_hint, chunks = read_session_file(path)
-    decoder = StreamDecoder(str(path), date_hint)
-    reports: list[object] = []
-    pending = list(chunks)
-    total = max(1, sum(len(data) for data, _ in pending))
-    fed = 0
-    for data, rx_time_s in pending:
-        # a log is one chunk: fed in pieces (as a stream would be) so that progress moves
-        for at in range(0, max(len(data), 1), _DECODE_PIECE_BYTES):
-            piece = data[at : at + _DECODE_PIECE_BYTES]
-            reports.extend(decoder.feed(piece, rx_time_s))
-            fed += len(piece)
-            if progress is not None:
-                progress.update(len(reports), fed / total)
-    reports.extend(decoder.flush())
     fixes: list[Fix] = []
-    undated = 0
-    for report in reports:
-        fix = _fix_of(report)
-        if fix is None:
-            undated += getattr(report, "has_position", False)
-            continue
-        fixes.append(fix)
-    if undated:
-        log.warning("%s: skipped %d fixes without a date/time or an altitude", path, undated)
+    unusable = 0
+    for output in stream.run(duration_s=duration_s):
+        if isinstance(output, SmoothedFix):
+            fix = _fix_of(output.raw)
+            if fix is not None:
+                fixes.append(fix)
+            else:
+                unusable += output.raw.has_position
+        if progress is not None and progress.due():
+            share = getattr(source, "fraction_done", None)
+            if duration_s is not None and duration_s > 0:
+                share = min(1.0, (time.monotonic() - start_s) / duration_s)
+            progress.update(len(fixes), share)
+    if stream.interrupted:
+        log.info("%s: stopped by Ctrl-C; calibrating what was read", session)
+    if unusable:
+        log.warning("%s: skipped %d fixes without a date/time or an altitude", session, unusable)
     return fixes
 
 
@@ -209,19 +171,17 @@ def load_fixes(
 ) -> Sequence[Fix]:
     """The fixes (time_s, lat_deg, lon_deg, alt_m) of a session file or device URI.
 
-    A ``.csv`` file is read as CSV; other files go through
-    :class:`markovgps.drivers.decoder.StreamDecoder`; a device URI is read through its
-    source until it ends, ``duration_s`` passes, or Ctrl-C.
+    A ``.csv`` file is read as CSV; other files and device URIs go through the tracking
+    layer (:class:`markovgps.daemon.tracking.stream.FixStream`, no filter) until the source
+    ends, ``duration_s`` passes, or Ctrl-C.
     """
     path = Path(session)
-    if not path.is_file():
-        # a device URI (serial:, usb:, tcp://, gpsd://, replay:, sim:) or a bare /dev/ path
-        if ":" in session or session.startswith(DEVICE_FOLDER):
-            return _read_device(session, duration_s, progress)
+    # a device URI (serial:, usb:, tcp://, gpsd://, replay:, sim:) or a bare /dev/ path
+    if not path.is_file() and ":" not in session and not session.startswith(DEVICE_FOLDER):
         raise ProtocolError(f"{session}: not a file (and not a device URI)")
-    if path.suffix.lower() == ".csv":
+    if path.is_file() and path.suffix.lower() == ".csv":
         return _read_csv(path)
-    return _decode_file(path, progress)
+    return _read_session(session, duration_s, progress)
 
 
 def _pair(values: tuple[float, float]) -> list[float]:
@@ -331,7 +291,7 @@ def run(args: argparse.Namespace) -> int:
         error_series,
     )
 
-    progress = Progress("calibrate", sys.stderr, unit="reports")
+    progress = Progress("calibrate", sys.stderr, unit="fixes")
     try:
         progress.show(f"reading {args.session}")
         fixes = load_fixes(args.session, args.duration_s, progress)

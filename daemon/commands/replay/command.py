@@ -7,9 +7,9 @@ a looping replay) needs ``--max-epochs``; a live one runs until ``--max-epochs``
 
 Every epoch is filtered by the daemon's own FixFilter with the configuration
 (``--config``, as the daemon resolves it), so replay and live cannot differ. ``--smooth``
-adds the fixed-interval (RTS) smoothed fixes (:mod:`.session_smoother`). ``--out FILE``
+adds the fixed-interval (RTS) smoothed fixes (:mod:`.smoother`). ``--out FILE``
 writes every epoch in the format the suffix names (.csv, .gpx, .jsonl; see
-:mod:`.session_export`). The summary (:mod:`.session_summary`) goes to stdout; progress
+:mod:`.export`). The summary (:mod:`.summary`) goes to stdout; progress
 goes to stderr when it is a terminal.
 
 Files may be gzip-compressed (read as they are). Several files, or a quoted glob, replay as
@@ -22,11 +22,8 @@ or the output not written, 78 for an invalid configuration.
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import glob
-import math
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -38,13 +35,7 @@ from markovgps.daemon.config import (
     add_config_file_argument,
     load_daemon_config,
 )
-from markovgps.drivers.sources.uri import (
-    DEVICE_FOLDER,
-    DeviceUri,
-    ReplaySettings,
-    SimSettings,
-    parse,
-)
+from markovgps.daemon.tracking.session import never_ends, session_uri
 
 if TYPE_CHECKING:
     from markovgps.daemon.commands.replay.session import ReplayRow
@@ -78,52 +69,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def session_files(sessions: Sequence[str]) -> list[str] | None:
-    """The files SESSION... names, globs expanded (each sorted by name), or None when it is
-    one device URI. Raises MarkovGpsError for a name that is neither."""
-    if len(sessions) == 1:
-        name = sessions[0]
-        uri_like = ":" in name or name.startswith(DEVICE_FOLDER)  # sim:?seed=1, /dev/ttyUSB0
-        if uri_like and not Path(name).is_file() and not glob.glob(name):
-            return None
-    files: list[str] = []
-    for name in sessions:
-        matches = sorted(glob.glob(name)) if glob.has_magic(name) else [name]
-        if not matches:
-            raise MarkovGpsError(f"{name}: no file matches")
-        for match in matches:
-            if not Path(match).is_file():
-                raise MarkovGpsError(f"{match}: no such file (and not a device URI)")
-            files.append(match)
-    return files
-
-
-def session_uri(session: str | Sequence[str]) -> DeviceUri:
-    """The URI of SESSION...: existing files are replayed (several: as one session, in the
-    order given, globs sorted); replays and sims run unpaced.
-
-    Raises UriError for a bad URI, MarkovGpsError for a missing file.
-    """
-    sessions = [session] if isinstance(session, str) else list(session)
-    files = session_files(sessions)
-    if files is not None:
-        settings = ReplaySettings(files[0], speed=math.inf, more_paths=tuple(files[1:]))
-        parts = f" (and {len(files) - 1} more parts)" if len(files) > 1 else ""
-        return DeviceUri("replay", f"replay:{files[0]}{parts}", settings)
-    session = sessions[0]
-    uri = parse(session)
-    s = uri.settings
-    if isinstance(s, ReplaySettings | SimSettings):
-        uri = dataclasses.replace(uri, settings=dataclasses.replace(s, speed=math.inf))
-    return uri
-
-
-def never_ends(uri: DeviceUri) -> bool:
-    """True for the simulator and a replay that loops forever."""
-    s = uri.settings
-    return isinstance(s, SimSettings) or (isinstance(s, ReplaySettings) and s.loop is None)
-
-
 def _row_time(row: ReplayRow) -> str:
     """The row's time as the progress line's note."""
     from markovgps.daemon.service.gpsd_json import iso8601_ms
@@ -142,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     from markovgps.daemon.commands.replay.session import SessionReplay
     from markovgps.daemon.commands.replay.smoother import smooth_rows
     from markovgps.daemon.commands.replay.summary import SessionSummary
-    from markovgps.daemon.service.service import make_filter
+    from markovgps.daemon.tracking.build import filter_from_config
     from markovgps.drivers.sources import open_source
 
     try:
@@ -160,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
         if args.max_epochs is not None and args.max_epochs < 1:
             raise MarkovGpsError(f"--max-epochs {args.max_epochs}: need at least 1")
         source = open_source(uri)
-        fix_filter = make_filter(cfg)
+        fix_filter = filter_from_config(cfg)
         replay = SessionReplay(
             source, fix_filter, max_epochs=args.max_epochs, record_steps=args.smooth
         )
@@ -181,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
     rows = summary.observe(rows)
     try:
         if out is not None:
-            write_rows(rows, out, smooth=args.smooth, truth=replay.truth is not None, name=str(uri))
+            write_rows(rows, out, smooth=args.smooth, truth=source.has_truth, name=str(uri))
         else:
             for _ in rows:
                 pass
