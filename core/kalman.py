@@ -494,9 +494,8 @@ def gain_schedule(
         k, end = span.start, span.end
         phis[k:end] = span.phi
         if span.run:
-            run = bank_run_covariances(design, span.phi, span.q, span.r, P, end - k)
-            if run is not None:  # the whole run at once (core/riccati.py)
-                Ks[k:end], P_pred[k:end], P_filt[k:end] = run
+            run = (Ks[k:end], P_pred[k:end], P_filt[k:end])  # filled in place (core/riccati.py)
+            if bank_run_covariances(design, span.phi, span.q, span.r, P, run):
                 P = P_filt[end - 1]
                 continue
         for j in range(k, end):

@@ -22,7 +22,8 @@ import os
 import re
 from dataclasses import dataclass
 from datetime import date
-from pathlib import Path
+
+from .session_files import read_session_bytes
 
 log = logging.getLogger(__name__)
 
@@ -136,4 +137,4 @@ def parse_gpsd_log(data: bytes) -> GpsdLog:
 
 def read_gpsd_log(path: str | os.PathLike[str]) -> GpsdLog:
     """Read and split the log at ``path``."""
-    return parse_gpsd_log(Path(path).read_bytes())
+    return parse_gpsd_log(read_session_bytes(path))

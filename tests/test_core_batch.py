@@ -26,17 +26,26 @@ def test_closed_form_covariance_equals_exact_steps(scenario, dt_s: float) -> Non
     ric = AxisRiccati.solve(phi, q, H, r, P_pred0)
     assert ric is not None
     steps = 3000
-    closed = ric.filtered(np.arange(steps))
+    j = np.arange(steps)
+    closed = ric.filtered(j)
     _, _, P = covariance_step(np.eye(4), np.zeros((4, 4)), P_pred0, H, r)
     worst = 0.0
-    for j in range(steps):
-        if j:
+    for k in range(steps):
+        if k:
             _, _, P = covariance_step(phi, q, P, H, r)
-        worst = max(worst, float(np.abs(closed[j] - P).max() / np.abs(P).max()))
-    assert worst < 1e-9
+        worst = max(worst, float(np.abs(closed[k] - P).max() / np.abs(P).max()))
+    # Both sides are rounded, neither is exact. P = Zr^-1 Xr from the eigenbasis V is accurate
+    # to about eps cond(V) cond(Zr) relative; an exact step to about eps cond(P) (the recursion
+    # contracts, so the steps' errors do not add up); n for the n-term sums of each product.
+    eps = float(np.finfo(np.float64).eps)
+    n = P.shape[0]
+    cond_z = float(np.linalg.cond(ric.factors(j)[0]).max())
+    cond_p = float(np.linalg.cond(closed).max())
+    assert worst < n * eps * (ric.basis_condition * cond_z + cond_p)
     # E = 0 is the steady state: a fixed point of the exact step
     _, _, nxt = covariance_step(phi, q, ric.P_inf, H, r)
-    assert np.abs(nxt - ric.P_inf).max() < 1e-10 * np.abs(ric.P_inf).max()
+    cond_inf = float(np.linalg.cond(ric.P_inf))
+    assert np.abs(nxt - ric.P_inf).max() < n * eps * cond_inf * np.abs(ric.P_inf).max()
 
 
 def test_a_pole_on_the_unit_circle_has_no_closed_form() -> None:
@@ -131,3 +140,26 @@ def test_one_epoch_sessions() -> None:
     z = np.zeros((1, 6))
     assert gain_schedule(QS.truth, np.ones(1), QS.white_var).epochs == 1
     assert filter_session(QS.truth, np.ones(1), z, QS.white_var).x.shape == (1, 12)
+
+
+def test_a_long_run_in_closed_form_equals_exact_steps_across_its_chunks() -> None:
+    """A run longer than the chunk its closed form is computed in (riccati._RUN_CHUNK): at
+    the chunks' seams P(k|k-1) is the prediction of P(k-1|k-1) and P(k|k) one exact step
+    from P(k-1|k-1), to the rounding of one step (n eps cond(P), as above)."""
+    from markovgps.core import riccati
+
+    design = QS.truth
+    T = 2 * riccati._RUN_CHUNK + 100
+    r = QS.white_var
+    schedule = gain_schedule(design, np.ones(T), r)
+    phi, q = design.transition(1.0)
+    eps = float(np.finfo(np.float64).eps)
+    n = design.n_states
+    for k in (riccati._RUN_CHUNK - 1, riccati._RUN_CHUNK, riccati._RUN_CHUNK + 1, T - 1):
+        P_prev = schedule.P_filt[k - 1]
+        _, P_pred, P_filt = covariance_step(phi, q, P_prev, design.H, r)
+        # the closed form's P is symmetric only to its rounding: eps cond(P) relative
+        rounding = n * eps * np.linalg.cond(P_prev)
+        gain = np.abs(phi).sum(axis=1).max() ** 2  # |Phi|_inf^2 bounds |Phi P Phi^T| / |P|
+        assert np.abs(schedule.P_pred[k] - P_pred).max() < rounding * gain * np.abs(P_prev).max()
+        assert np.abs(schedule.P_filt[k] - P_filt).max() < rounding * np.abs(P_filt).max()

@@ -9,6 +9,7 @@ import math
 import os
 import pty
 import re
+import select
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
@@ -18,7 +19,8 @@ import pytest
 
 from markovgps.core.frames import LocalFrame
 from markovgps.daemon.commands.cli import main
-from markovgps.daemon.commands.replay.command import _Progress
+from markovgps.daemon.commands.progress import Progress
+from markovgps.daemon.commands.replay.command import _row_time
 from markovgps.daemon.commands.replay.session import ReplayRow, SessionReplay
 from markovgps.daemon.commands.replay.smoother import segments, smooth_steps
 from markovgps.daemon.config import DEFAULTS
@@ -233,14 +235,51 @@ def test_errors_name_the_problem(capsys: pytest.CaptureFixture[str], tmp_path: P
 
 def test_progress_is_shown_on_a_terminal_only() -> None:
     rows = [ReplayRow(float(t), 3, True, False, 1.0, 2.0, 3.0, 1.0, 2.0, 3.0) for t in range(3)]
-    assert list(_Progress(io.StringIO()).track(rows, "replay")) == rows  # not a tty: silent
+    silent = Progress("replay", io.StringIO())  # not a tty
+    assert list(silent.track(rows, detail=_row_time)) == rows
     master, slave = pty.openpty()
     try:
         with open(slave, "w", closefd=False) as stream:
-            assert list(_Progress(stream).track(rows, "replay")) == rows
-        shown = os.read(master, 4096).decode()
+            assert list(Progress("replay", stream).track(rows, detail=_row_time)) == rows
+        shown = ""
+        while not shown.endswith("\r\x1b[K") or len(shown) < 10:  # the pty may split writes
+            ready, _, _ = select.select([master], [], [], 5.0)
+            assert ready, shown
+            shown += os.read(master, 4096).decode()
     finally:
         os.close(master)
         os.close(slave)
-    assert re.search(r"replay: 1 epochs, 1970-01-01T00:00:00.000Z", shown)
+    assert re.search(r"replay: 1 epochs, \d+/s, 1970-01-01T00:00:00.000Z", shown)
     assert shown.endswith("\r\x1b[K")
+
+
+def test_smoothing_stores_per_axis_not_the_banks_matrices() -> None:
+    """The smoother's memory per epoch is what it needs for one axis of n states at a time
+    (Phi, P(k|k-1), P(k|k), C, Ps: five n x n, K: n x 2, three states of n, in float64),
+    not the bank's N x N matrices (N = 3 n: nine times as much per matrix)."""
+    import tracemalloc
+
+    from markovgps.core import riccati
+    from markovgps.daemon.commands.replay.session import FilterStep
+
+    fix_filter = filter_from_config(DEFAULTS)
+    design = fix_filter.design
+    n = design.n_per_axis
+    frame = LocalFrame(45.0, 7.0, 300.0)
+    rng = np.random.default_rng(11)
+    count = 12 * riccati._RUN_CHUNK  # many chunks of the closed form: its temporaries amortise
+    walk = np.cumsum(rng.normal(0.0, 0.05, (count, 3)), axis=0) + rng.normal(0.0, 1.0, (count, 3))
+    r = np.array([1.0, 0.01, 1.0, 0.01, 4.0, 0.04])
+    steps = [
+        FilterStep(1.0, np.array([e, 0.0, nn, 0.0, u, math.nan]), r, True, k == 0, frame)
+        for k, (e, nn, u) in enumerate(walk)
+    ]
+    tracemalloc.start()
+    try:
+        result = smooth_steps(design, steps)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert np.isfinite(result.smoothed).all()
+    needed = 8 * (5 * n * n + 2 * n + 3 * n)  # bytes per epoch, one axis at a time
+    assert peak / count < 1.5 * needed < 8 * 5 * (3 * n) ** 2

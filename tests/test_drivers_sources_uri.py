@@ -76,7 +76,7 @@ def test_replay_and_sim() -> None:
     ("text", "message"),
     [
         ("bogus:/dev/x", "valid schemes: serial:, usb:, tcp:, gpsd:, replay:, sim:"),
-        ("/dev/ttyUSB0", "unknown device URI scheme"),
+        ("ttyUSB0", "unknown device URI scheme"),  # a bare /dev/ path is serial: (below)
         ("serial:/dev/x?speed=9600", "valid options: baud, parity, stopbits, bytesize"),
         ("serial:/dev/x?baud=fast", "bad value 'fast' for option 'baud'"),
         ("serial:/dev/x?baud=0", "positive integer"),
@@ -120,3 +120,9 @@ def test_open_source_builds_the_right_source() -> None:
 def test_every_scheme_has_a_source_and_the_simulator_is_not_live() -> None:
     assert set(BACKENDS) == set(SCHEMES)
     assert not open_source("sim:?seed=1").live
+
+
+def test_a_bare_device_path_is_a_serial_uri() -> None:
+    uri = parse("/dev/ttyUSB0?baud=4800")
+    assert uri.scheme == "serial" and uri.text == "serial:/dev/ttyUSB0?baud=4800"
+    assert isinstance(uri.settings, SerialSettings) and uri.settings.path == "/dev/ttyUSB0"

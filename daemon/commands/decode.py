@@ -4,7 +4,8 @@ The file goes through the tracking layer without a filter
 (:class:`markovgps.daemon.tracking.stream.FixStream`: the daemon's own framer and decoders).
 Accepted inputs: a gpsd-style ``.log`` (``#`` header, then raw bytes; ``# Date:`` seeds the
 date), one of our own recordings (:mod:`markovgps.drivers.recording`, replayed with its
-receive times), or a plain capture of receiver bytes.
+receive times), or a plain capture of receiver bytes; any of them gzip-compressed (``.gz``),
+read as it is. A file that gives no epoch at all is reported on stderr, with exit status 1.
 
 The TPV reports what the receiver said and what follows from it exactly: time, mode, status,
 lat, lon, altHAE/altMSL/geoidSep (the missing height from the other and the separation, as gpsd
@@ -34,7 +35,7 @@ from typing import TextIO
 from markovgps.core.errors import MarkovGpsError
 from markovgps.daemon.service import gpsd_json
 from markovgps.daemon.tracking.fix import FixUncertainty, SmoothedFix
-from markovgps.daemon.tracking.session import open_session
+from markovgps.daemon.tracking.session import add_nav_argument, open_session
 from markovgps.daemon.tracking.stream import FixStream
 from markovgps.drivers.epoch import Epoch
 from markovgps.drivers.sky import Sky
@@ -45,7 +46,10 @@ _DOP_MEMBERS = ("eph", "epv", "sep", "epx", "epy")  # from the receiver's GST, e
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", type=Path, help="gpsd .log, markovgps recording or raw capture")
+    parser.add_argument(
+        "file", type=Path, help="gpsd .log, markovgps recording, raw capture or RINEX obs"
+    )
+    add_nav_argument(parser)
     parser.add_argument(
         "--date",
         type=date.fromisoformat,
@@ -92,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     if not path.is_file():
         print(f"markovgps decode: {path}: no such file", file=sys.stderr)
         return 2
-    stream = FixStream(open_session(str(path)))
+    stream = FixStream(open_session(str(path), args.nav))
     stream.decoder.spp = "on" if args.spp else "off"
     try:
         stream.open()
@@ -102,8 +106,10 @@ def run(args: argparse.Namespace) -> int:
     if args.date is not None:  # the command line wins over the log's header
         stream.decoder.set_date_hint(args.date)
     out = sys.stdout
+    epochs = 0
     for output in stream.run():
         if isinstance(output, SmoothedFix):
+            epochs += 1
             _write(output.raw, out)
         elif isinstance(output, Sky):
             sky = gpsd_json.sky_object(output)
@@ -113,6 +119,10 @@ def run(args: argparse.Namespace) -> int:
         print(stream.decoder_counters, file=sys.stderr)
         if args.spp:
             print(dict(stream.decoder.positioner.counters), file=sys.stderr)
+    if epochs == 0:
+        counters = stream.decoder_counters
+        print(f"markovgps decode: {path}: no epoch decoded ({counters})", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -12,11 +12,13 @@ from __future__ import annotations
 import argparse
 import logging
 import signal
+import sys
 import threading
 import time
 from types import FrameType
 
 from markovgps.core.errors import DeviceError, EndOfSourceError, MarkovGpsError
+from markovgps.daemon.commands.progress import Progress
 from markovgps.drivers.recording import Recorder, RecordingTee
 from markovgps.drivers.sources import EpochSource, open_source
 
@@ -54,10 +56,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="rotate to a new file before this size (e.g. 64M); files become STEM.0000.EXT, ...",
     )
     parser.add_argument(
-        "--max-seconds",
+        "--max-duration-s",
+        "--max-seconds",  # the old name, kept for one release
+        dest="max_duration_s",
         type=float,
         default=None,
-        help="rotate to a new file after this many seconds of recorded time",
+        help="rotate to a new file after this many seconds of recorded time "
+        "(--max-seconds: the old name, until the next release)",
     )
     parser.add_argument(
         "--setup",
@@ -68,7 +73,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="bytes (hex) to send the receiver after every open; repeatable",
     )
     parser.add_argument(
-        "--duration", type=float, default=None, help="stop after this many seconds (wall clock)"
+        "--duration-s",
+        "--duration",  # the old name, kept for one release
+        dest="duration_s",
+        type=float,
+        default=None,
+        help="stop after this many seconds (wall clock, counted from the start, whether or not "
+        "the device is there; --duration: the old name, until the next release)",
     )
 
 
@@ -88,31 +99,39 @@ def run(args: argparse.Namespace) -> int:
         if isinstance(source, EpochSource):
             log.error("%s delivers decoded epochs, not receiver bytes: nothing to record", source)
             return 2
-        recorder = Recorder(args.out, args.device, source.live, args.max_bytes, args.max_seconds)
+        recorder = Recorder(args.out, args.device, source.live, args.max_bytes, args.max_duration_s)
         tee = RecordingTee(source, recorder)
     except (MarkovGpsError, OSError) as err:
         log.error("%s", err)
         return 2
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    end_s = None if args.duration is None else time.monotonic() + args.duration
+    start_s = time.monotonic()
+    end_s = None if args.duration_s is None else start_s + args.duration_s
+    progress = Progress("record", sys.stderr, unit="bytes")
     status = 0
     try:
         tee.open()
         while not stop.is_set() and (end_s is None or time.monotonic() < end_s):
             tee.read(READ_TIMEOUT_S)
+            share = None
+            if args.duration_s is not None and args.duration_s > 0:
+                share = min(1.0, (time.monotonic() - start_s) / args.duration_s)
+            progress.update(recorder.data_bytes, share, f"{recorder.chunks} chunks")
     except EndOfSourceError:
         pass
     except (DeviceError, OSError) as err:  # OSError: the disk, or a rotated file existing
         log.error("%s", err)
         status = 1
     finally:
+        progress.done()
         tee.close()
         for signum, handler in previous.items():
             signal.signal(signum, handler)
-    log.info(
-        "recorded %d chunks, %d bytes to %s",
-        recorder.chunks,
-        recorder.data_bytes,
-        ", ".join(str(p) for p in recorder.files),
-    )
+    files = ", ".join(str(p) for p in recorder.files)
+    if recorder.chunks == 0 and status == 0:
+        for path in recorder.files:  # a header and no data: it would only block the next try
+            path.unlink(missing_ok=True)
+        log.error("%s delivered nothing: nothing recorded (%s removed)", args.device, files)
+        return 1
+    log.info("recorded %d chunks, %d bytes to %s", recorder.chunks, recorder.data_bytes, files)
     return status

@@ -14,19 +14,19 @@ A RINEX header line holds its content in columns 1-60 and its label in columns 6
 from __future__ import annotations
 
 import datetime as dt
-import gzip
 import io
 import logging
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, TextIO
+from typing import TextIO
 
 from markovgps.core.errors import DeviceError, ProtocolError
 
+from ..session_files import open_session_file, read_head
+
 log = logging.getLogger(__name__)
 
-GZIP_MAGIC = b"\x1f\x8b"
 COMPRESS_MAGIC = b"\x1f\x9d"  # Unix compress (.Z)
 LABEL_COLUMN = 60
 FIRST_LINE_LIMIT = 256  # characters: a binary file without line ends is not read whole
@@ -47,50 +47,15 @@ class VersionLine:
 
 
 def _open_stream(name: str) -> TextIO:
-    """``name`` as a text stream, gunzipped when it starts with gzip's magic bytes."""
+    """``name`` as a text stream, gunzipped when it starts with gzip's magic bytes (one opener
+    for every session file: :func:`markovgps.drivers.session_files.open_session_file`)."""
     try:
-        raw = open(name, "rb")  # noqa: SIM115 -- handed to the caller, who closes it
+        if read_head(name, 2) == COMPRESS_MAGIC:
+            raise ProtocolError(f"{name}: Unix-compressed (.Z); uncompress it first")
+        stream = open_session_file(name)
     except OSError as err:
         raise DeviceError(f"{name}: {err.strerror or err}") from err
-    magic = raw.peek(2)[:2]
-    if magic == COMPRESS_MAGIC:
-        raw.close()
-        raise ProtocolError(f"{name}: Unix-compressed (.Z); uncompress it first")
-    stream = _TruncatedGzipEnds(name, raw) if magic == GZIP_MAGIC else raw
     return io.TextIOWrapper(stream, encoding="latin-1", newline=None)
-
-
-class _TruncatedGzipEnds(gzip.GzipFile):
-    """gzip data whose truncated or corrupt end is an end of file (with one warning): what
-    was decompressed before it is delivered, nothing after it is invented."""
-
-    def __init__(self, name: str, raw: BinaryIO) -> None:
-        super().__init__(fileobj=raw)
-        self._display_name = name
-        self._raw = raw
-        self.ended_early = False
-
-    def read(self, size: int | None = -1) -> bytes:
-        try:
-            return super().read(size)
-        except (EOFError, gzip.BadGzipFile) as err:
-            return self._end(err)
-
-    def read1(self, size: int = -1) -> bytes:
-        try:
-            return super().read1(size)
-        except (EOFError, gzip.BadGzipFile) as err:
-            return self._end(err)
-
-    def _end(self, err: Exception) -> bytes:
-        if not self.ended_early:
-            self.ended_early = True
-            log.warning("%s: compressed data ends early (%s)", self._display_name, err)
-        return b""
-
-    def close(self) -> None:
-        super().close()
-        self._raw.close()
 
 
 def _first_line(text: TextIO, name: str) -> str:

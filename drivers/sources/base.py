@@ -20,8 +20,8 @@ while ``fileno()`` has a descriptor):
 * ``path`` is the string shown as gpsd's DEVICE ``path``; ``serial_line`` the line settings
   it shows (``PTY_LINE`` for a replay or a simulation, as behind gpsfake's pty);
 * optional capabilities, with defaults here: ``date_hint`` (the day a replayed session was
-  recorded, for two-digit years and GPS week rollovers) and ``has_truth`` / ``truth(time_s)``
-  (where a simulated antenna really was).
+  recorded, for two-digit years and GPS week rollovers), ``has_truth`` / ``truth(time_s)``
+  (where a simulated antenna really was) and ``fraction_done`` (how far a replay is).
 
 A :class:`ByteSource` yields :class:`Chunk` values (raw receiver bytes, never parsed here); an
 :class:`EpochSource` yields :class:`~markovgps.drivers.epoch.Epoch` values directly (an
@@ -119,6 +119,12 @@ class SourceBase(abc.ABC):
     def has_truth(self) -> bool:
         """True when :meth:`truth` knows where the antenna was (a simulated source)."""
         return False
+
+    @property
+    def fraction_done(self) -> float | None:
+        """The share (0..1) of a finite source delivered so far (a replayed file), for
+        progress; None when the source does not know its size (a live receiver)."""
+        return None
 
     def truth(self, time_s: float) -> tuple[float, float, float] | None:
         """Where the antenna really was at epoch time ``time_s`` (POSIX s), as (lat_deg,

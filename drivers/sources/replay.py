@@ -24,8 +24,8 @@ passes), so times never run backwards. After the last pass ``read`` raises
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
-import gzip
 import logging
 import math
 from collections.abc import Iterator
@@ -36,6 +36,7 @@ from markovgps.core.errors import DeviceError, EndOfSourceError, ProtocolError
 
 from ..gpsd_log import LogHeader, parse_log_header
 from ..recording import RecordingHeader, RecordingReader, looks_like_recording
+from ..session_files import open_session_file, read_head
 from .base import PTY_LINE, ByteSource, Chunk, Clock, MonotonicClock
 from .uri import LineSettings, ReplaySettings
 
@@ -65,6 +66,8 @@ class ReplaySource(ByteSource):
         self.passes = 0
         self.torn_bytes = 0
         self.skipped_bytes = 0
+        self._sizes: dict[str, int] = {}  # stored (compressed) size of each file
+        self._bytes_before = 0  # stored bytes of the files before the open one, this pass
 
     @property
     def path(self) -> str:
@@ -79,6 +82,21 @@ class ReplaySource(ByteSource):
         return PTY_LINE
 
     @property
+    def fraction_done(self) -> float | None:
+        """The share of the replay delivered so far (0..1), from the position in the stored
+        file(s); None for a replay that loops forever or before :meth:`open`."""
+        loop = self._settings.loop
+        total = sum(self._sizes.values())
+        if loop is None or total == 0:
+            return None
+        position = self._bytes_before
+        if self._file is not None:
+            raw = getattr(self._file, "fileobj", None) or self._file  # a gzip file's own file
+            with contextlib.suppress(OSError, ValueError):  # closed under us
+                position += raw.tell()
+        return min(1.0, (self.passes + min(1.0, position / total)) / loop)
+
+    @property
     def date_hint(self) -> dt.date | None:
         """A gpsd log's ``# Date:`` header as a date (known after :meth:`open`)."""
         return None if self.log_header is None else self.log_header.date_hint
@@ -86,10 +104,11 @@ class ReplaySource(ByteSource):
     def open(self) -> None:
         path = Path(self._settings.path)
         try:
-            with open_maybe_gzip(path) as f:
-                head = f.read(_HEADER_SCAN_BYTES)
+            head = read_head(path, _HEADER_SCAN_BYTES)
         except OSError as err:
             raise DeviceError(f"replay {path}: {err}") from err
+        if self._settings.more_paths:
+            _check_parts(self._settings.paths)
         if looks_like_recording(head):
             self.kind = "recording"
         elif head.startswith(b"#"):
@@ -97,6 +116,12 @@ class ReplaySource(ByteSource):
             self.log_header = parse_log_header(head)
         else:
             self.kind = "capture"
+        self._sizes = {}
+        for part in self._settings.paths:
+            try:
+                self._sizes[part] = Path(part).stat().st_size
+            except OSError:
+                self._sizes[part] = 0
         self._clock.reset()
         self.passes = 0
         self._items = self._all_passes()
@@ -160,33 +185,41 @@ class ReplaySource(ByteSource):
             offset_s += last_rx_s - first[0] + (LOOP_GAP_S if recording else first[1])
 
     def _recording_pass(self, first_delay_s: float) -> Iterator[tuple[Chunk, float]]:
-        f = self._open_file()
-        try:
-            reader = RecordingReader(f)
-        except ProtocolError as err:
-            raise DeviceError(f"replay {self._settings.path}: {err}") from err
-        self.recording_header = reader.header
         previous_s: float | None = None
-        for chunk in reader:
-            delay_s = first_delay_s if previous_s is None else chunk.rx_time_s - previous_s
-            previous_s = chunk.rx_time_s
-            yield chunk, max(0.0, delay_s)
-        if reader.torn_bytes or reader.skipped_bytes:
-            log.warning(
-                "%s: torn tail of %d bytes, %d corrupt bytes skipped",
-                self._settings.path,
-                reader.torn_bytes,
-                reader.skipped_bytes,
-            )
-        self.torn_bytes, self.skipped_bytes = reader.torn_bytes, reader.skipped_bytes
+        torn_bytes = skipped_bytes = 0
+        for path in self._settings.paths:  # a rotated recording's parts, one after the other
+            f = self._open_file(path)
+            try:
+                reader = RecordingReader(f)
+            except ProtocolError as err:
+                raise DeviceError(f"replay {path}: {err}") from err
+            if self.recording_header is None:
+                self.recording_header = reader.header
+            for chunk in reader:
+                delay_s = first_delay_s if previous_s is None else chunk.rx_time_s - previous_s
+                previous_s = chunk.rx_time_s
+                yield chunk, max(0.0, delay_s)
+            if reader.torn_bytes or reader.skipped_bytes:
+                log.warning(
+                    "%s: torn tail of %d bytes, %d corrupt bytes skipped",
+                    path,
+                    reader.torn_bytes,
+                    reader.skipped_bytes,
+                )
+            torn_bytes += reader.torn_bytes
+            skipped_bytes += reader.skipped_bytes
+        self.torn_bytes, self.skipped_bytes = torn_bytes, skipped_bytes
 
-    def _open_file(self) -> BinaryIO:
+    def _open_file(self, path: str | None = None) -> BinaryIO:
         if self._file is not None:
             self._file.close()
+        path = self._settings.path if path is None else path
+        parts = self._settings.paths
+        self._bytes_before = sum(self._sizes.get(p, 0) for p in parts[: parts.index(path)])
         try:
-            self._file = open_maybe_gzip(Path(self._settings.path))  # closed by close()
+            self._file = open_session_file(path)
         except OSError as err:
-            raise DeviceError(f"replay {self._settings.path}: {err}") from err
+            raise DeviceError(f"replay {path}: {err}") from err
         return self._file
 
     def _bytes_pass(self, first_delay_s: float) -> Iterator[tuple[Chunk, float]]:
@@ -211,19 +244,18 @@ class ReplaySource(ByteSource):
             yield Chunk(piece, start_s + sent / rate), len(piece) / rate
 
 
-#: The first two bytes of a gzip file (RFC 1952).
-GZIP_MAGIC = b"\x1f\x8b"
-
-
-def open_maybe_gzip(path: Path) -> BinaryIO:
-    """``path`` opened for reading bytes, decompressed on the fly when it is gzip (the real
-    recordings of the test data are ``.gz``, read in place)."""
-    f = path.open("rb")
-    if f.read(2) == GZIP_MAGIC:
-        f.close()
-        return gzip.open(path, "rb")  # type: ignore[return-value]
-    f.seek(0)
-    return f
+def _check_parts(paths: tuple[str, ...]) -> None:
+    """Several files replay as one session when each is one of our recordings."""
+    for path in paths:
+        try:
+            head = read_head(path, 32)
+        except OSError as err:
+            raise DeviceError(f"replay {path}: {err}") from err
+        if not looks_like_recording(head):
+            raise DeviceError(
+                f"replay {path}: not a markovgps recording; several files replay as one "
+                "session only when they are (the parts of a rotated recording)"
+            )
 
 
 def _line_pieces(f: BinaryIO, chunk_bytes: int) -> Iterator[bytes]:

@@ -162,7 +162,9 @@ class GpsdSettings:
 class ReplaySettings:
     """``speed`` is a factor on real time (``math.inf``: no pacing); ``loop`` is the number of
     plays (``None``: forever); ``rate_bytes_per_s`` paces files that carry no receive times;
-    ``nav_path`` is the navigation file of a RINEX observation file."""
+    ``nav_path`` is the navigation file of a RINEX observation file. ``more_paths``: the
+    further parts of a rotated recording (``replay`` takes several files; the URI form names
+    one)."""
 
     path: str
     speed: float = 1.0
@@ -170,6 +172,12 @@ class ReplaySettings:
     rate_bytes_per_s: float = 480.0
     chunk_bytes: int = 256
     nav_path: str | None = None
+    more_paths: tuple[str, ...] = ()  # recordings replayed after ``path`` as one session
+
+    @property
+    def paths(self) -> tuple[str, ...]:
+        """Every file of the session, in replay order."""
+        return (self.path, *self.more_paths)
 
 
 @dataclass(frozen=True, slots=True)
@@ -352,8 +360,18 @@ def _hex16(text: str, raw: str, what: str) -> int:
     return value
 
 
+#: A bare path under this folder is a serial device (gpsd's habit): ``/dev/ttyUSB0``.
+DEVICE_FOLDER = "/dev/"
+
+
 def parse(text: str) -> DeviceUri:
-    """Parse and validate a device URI; raises UriError with the reason."""
+    """Parse and validate a device URI; raises UriError with the reason.
+
+    A bare device path (``/dev/ttyUSB0``, options allowed) means ``serial:/dev/ttyUSB0``;
+    the result's ``text`` is then the ``serial:`` form.
+    """
+    if text.startswith(DEVICE_FOLDER):
+        text = "serial:" + text
     scheme, colon, rest = text.partition(":")
     if not colon or scheme not in SCHEMES:
         raise UriError(

@@ -21,10 +21,12 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING
 
 from markovgps.core.errors import MarkovGpsError, ProtocolError, TooShortError
+from markovgps.daemon.commands.progress import Progress
 from markovgps.drivers.epoch import Epoch
+from markovgps.drivers.sources.uri import DEVICE_FOLDER
 
 if TYPE_CHECKING:  # the computation (scipy) is imported by run(), not by `markovgps --help`
     from markovgps.core.calibration import AxisCalibration, SessionCalibration
@@ -43,6 +45,9 @@ DEFAULT_POLE_ORDER = 10
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``markovgps calibrate``."""
+    from markovgps.daemon.tracking.session import add_nav_argument
+
+    add_nav_argument(parser)
     parser.add_argument(
         "session",
         help="the static session: a CSV file (columns time_s,lat_deg,lon_deg,alt_m, or the "
@@ -189,15 +194,25 @@ def _fix_of(epoch: Epoch) -> Fix | None:
     return (epoch.time_s, epoch.lat_deg, epoch.lon_deg, height)
 
 
-def _read_session(session: str, duration_s: float | None) -> list[Fix]:
+def _read_session(
+    session: str,
+    duration_s: float | None,
+    progress: Progress | None = None,
+    nav: str | None = None,
+) -> list[Fix]:
     """Fixes of a recorded file or a device URI through the tracking layer (no filter),
-    until the source ends, ``duration_s`` passes, or Ctrl-C."""
+    until the source ends, ``duration_s`` passes, or Ctrl-C; ``progress`` shows how far
+    (the share of a file read, or of ``duration_s``; else the count)."""
+    import time
+
     from markovgps.daemon.tracking.fix import SmoothedFix
     from markovgps.daemon.tracking.session import open_session
     from markovgps.daemon.tracking.stream import FixStream
 
-    stream = FixStream(open_session(session))
+    source = open_session(session, nav)
+    stream = FixStream(source)
     stream.open()
+    start_s = time.monotonic()
     fixes: list[Fix] = []
     unusable = 0
     for output in stream.run(duration_s=duration_s):
@@ -207,6 +222,11 @@ def _read_session(session: str, duration_s: float | None) -> list[Fix]:
                 fixes.append(fix)
             else:
                 unusable += output.raw.has_position
+        if progress is not None and progress.due():
+            share = source.fraction_done
+            if duration_s is not None and duration_s > 0:
+                share = min(1.0, (time.monotonic() - start_s) / duration_s)
+            progress.update(len(fixes), share)
     if stream.interrupted:
         log.info("%s: stopped by Ctrl-C; calibrating what was read", session)
     if unusable:
@@ -214,7 +234,12 @@ def _read_session(session: str, duration_s: float | None) -> list[Fix]:
     return fixes
 
 
-def load_fixes(session: str, duration_s: float | None = None) -> Sequence[Fix]:
+def load_fixes(
+    session: str,
+    duration_s: float | None = None,
+    progress: Progress | None = None,
+    nav: str | None = None,
+) -> Sequence[Fix]:
     """The fixes (time_s, lat_deg, lon_deg, alt_m) of a session file or device URI.
 
     A ``.csv`` file is read as CSV; other files and device URIs go through the tracking
@@ -222,11 +247,12 @@ def load_fixes(session: str, duration_s: float | None = None) -> Sequence[Fix]:
     ends, ``duration_s`` passes, or Ctrl-C.
     """
     path = Path(session)
-    if not path.is_file() and ":" not in session:
+    # a device URI (serial:, usb:, tcp://, gpsd://, replay:, sim:) or a bare /dev/ path
+    if not path.is_file() and ":" not in session and not session.startswith(DEVICE_FOLDER):
         raise ProtocolError(f"{session}: not a file (and not a device URI)")
     if path.is_file() and path.suffix.lower() == ".csv":
         return _read_csv(path)
-    return _read_session(session, duration_s)
+    return _read_session(session, duration_s, progress, nav)
 
 
 def _pair(values: tuple[float, float]) -> list[float]:
@@ -428,24 +454,6 @@ def format_table(result: SessionCalibration) -> str:
     return "\n".join(lines)
 
 
-class _Progress:
-    """One updating status line on stderr, shown only when stderr is a terminal."""
-
-    def __init__(self, stream: TextIO) -> None:
-        self.stream = stream
-        self.active = stream.isatty()
-
-    def show(self, text: str) -> None:
-        if self.active:
-            self.stream.write(f"\r\x1b[Kcalibrate: {text}")
-            self.stream.flush()
-
-    def done(self) -> None:
-        if self.active:
-            self.stream.write("\r\x1b[K")
-            self.stream.flush()
-
-
 def _too_short_hint(exc: TooShortError, args: argparse.Namespace) -> str:
     """The flag to change when the session is too short for the AR scan."""
     if exc.max_order is None:
@@ -472,10 +480,10 @@ def run(args: argparse.Namespace) -> int:
     pole_order = args.pole_order
     if pole_order is None:
         pole_order = min(DEFAULT_POLE_ORDER, args.max_order)
-    progress = _Progress(sys.stderr)
+    progress = Progress("calibrate", sys.stderr, unit="fixes")
     try:
         progress.show(f"reading {args.session}")
-        fixes = load_fixes(args.session, args.duration_s)
+        fixes = load_fixes(args.session, args.duration_s, progress, args.nav)
         if not fixes:
             raise ProtocolError(f"{args.session}: no fixes with a time and a position")
         times, lats, lons, alts = zip(*fixes, strict=True)

@@ -12,38 +12,43 @@ writes every epoch in the format the suffix names (.csv, .gpx, .jsonl; see
 :mod:`.export`). The summary (:mod:`.summary`) goes to stdout; progress
 goes to stderr when it is a terminal.
 
-Exit status: 0, 2 when the session cannot be read or the output not written, 78 for an
-invalid configuration.
+Files may be gzip-compressed (read as they are). Several files, or a quoted glob, replay as
+one session: a rotated recording's parts (``s.0000.rec s.0001.rec``, or ``'s.*.rec'``).
+
+Exit status: 0, 1 when the session gives no epoch at all, 2 when the session cannot be read
+or the output not written, 78 for an invalid configuration.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING
 
 from markovgps.core.errors import MarkovGpsError
+from markovgps.daemon.commands.progress import Progress
 from markovgps.daemon.config import (
     EX_CONFIG,
     ConfigInvalidError,
     add_config_file_argument,
     load_daemon_config,
 )
-from markovgps.daemon.tracking.session import never_ends, session_uri
+from markovgps.daemon.tracking.session import add_nav_argument, never_ends, session_uri
 
 if TYPE_CHECKING:
     from markovgps.daemon.commands.replay.session import ReplayRow
 
-PROGRESS_INTERVAL_S = 0.25
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``markovgps replay``."""
+    add_nav_argument(parser)
     parser.add_argument(
-        "session", help="gpsd .log, plain capture, markovgps recording, or a device URI"
+        "session",
+        nargs="+",
+        help="gpsd .log, plain capture, markovgps recording (.gz too), or a device URI; "
+        "several recordings, or a quoted glob, replay as one session (a rotated recording)",
     )
     add_config_file_argument(parser)
     parser.add_argument(
@@ -65,36 +70,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-class _Progress:
-    """One status line on stderr, updated at most every PROGRESS_INTERVAL_S, if a terminal."""
+def _row_time(row: ReplayRow) -> str:
+    """The row's time as the progress line's note."""
+    from markovgps.daemon.service.gpsd_json import iso8601_ms
 
-    def __init__(self, stream: TextIO) -> None:
-        self.stream = stream
-        self.active = stream.isatty()
-        self._last_s = 0.0
-
-    def track(self, rows: Iterable[ReplayRow], label: str) -> Iterator[ReplayRow]:
-        from markovgps.daemon.service.gpsd_json import iso8601_ms
-
-        for n, row in enumerate(rows, 1):
-            now = time.monotonic()
-            if self.active and now - self._last_s >= PROGRESS_INTERVAL_S:
-                self._last_s = now
-                when = "" if row.time_s is None else f", {iso8601_ms(row.time_s)}"
-                self.stream.write(f"\r\x1b[K{label}: {n} epochs{when}")
-                self.stream.flush()
-            yield row
-        self.done()
-
-    def done(self) -> None:
-        if self.active:
-            self.stream.write("\r\x1b[K")
-            self.stream.flush()
+    return "" if row.time_s is None else iso8601_ms(row.time_s)
 
 
-def _error(text: str) -> int:
+def _error(text: str, status: int = 2) -> int:
     print(f"markovgps replay: {text}", file=sys.stderr)
-    return 2
+    return status
 
 
 def run(args: argparse.Namespace) -> int:
@@ -115,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         if out is not None:
             format_of(out)
-        uri = session_uri(args.session)
+        uri = session_uri(args.session, args.nav)
         if args.max_epochs is None and never_ends(uri):
             raise MarkovGpsError(f"{uri}: this source never ends; give --max-epochs")
         if args.max_epochs is not None and args.max_epochs < 1:
@@ -128,8 +113,11 @@ def run(args: argparse.Namespace) -> int:
         replay.open()
     except MarkovGpsError as exc:
         return _error(str(exc))
-    progress = _Progress(sys.stderr)
-    rows: Iterable[ReplayRow] = progress.track(replay.rows(), "replay")
+    progress = Progress("replay", sys.stderr)
+    # a replayed file knows the share read (percentage and ETA); other sources: counts
+    rows: Iterable[ReplayRow] = progress.track(
+        replay.rows(), lambda: source.fraction_done, _row_time
+    )
     if args.smooth:
         collected = list(rows)
         # the model the filter has at the end: the configured one, or what it learned
@@ -147,6 +135,13 @@ def run(args: argparse.Namespace) -> int:
         return _error(f"{out}: {exc.strerror or exc}")
     except MarkovGpsError as exc:
         return _error(str(exc))
+    if summary.epochs == 0:
+        d = replay.decoder_counters
+        return _error(
+            f"{uri}: no epoch decoded ({d.bytes_discarded} bytes discarded, "
+            f"{d.bad_checksums} bad checksums)",
+            status=1,
+        )
     print(f"session: {uri}")
     for line in summary.lines():
         print(line)
