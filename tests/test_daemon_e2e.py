@@ -399,3 +399,51 @@ def test_strict_and_polling_clients_get_the_daemons_fixes(
         assert packet.sats > 0
         assert gpsd_py3.device()["speed"] == 4800
         _stop(proc)
+
+
+def test_the_plain_nmea_listener_serves_speed_and_course_of_the_smoothed_fix(
+    tmp_path: Path,
+) -> None:
+    """Issue 11: through the whole daemon (not a hand-made epoch), every smoothed RMC on the
+    plain-NMEA listener carries the filter's speed (knots) and course (they were empty)."""
+    port, nmea_port = free_port(), free_port()
+    config = _config(
+        tmp_path,
+        port,
+        "sim:?seed=4&motion=drive&speed=20",
+        extra='[motion]\nmodel = "vehicle"\n',
+    )
+    text = config.read_text().replace(
+        "unix = []", f'unix = []\nnmea_tcp = ["127.0.0.1:{nmea_port}"]'
+    )
+    config.write_text(text)
+    with daemon(config) as proc:
+        deadline = time.monotonic() + 20.0
+        while True:
+            try:
+                sock = socket.create_connection(("127.0.0.1", nmea_port), 2.0)
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the NMEA listener did not come up"
+                time.sleep(0.1)
+        sock.settimeout(1.0)
+        rmcs: list[list[str]] = []
+        buf = b""
+        while len(rmcs) < 20 and time.monotonic() < deadline + 20.0:
+            try:
+                data = sock.recv(65536)
+            except TimeoutError:
+                continue
+            if not data:
+                break
+            buf += data
+            *lines, buf = buf.split(b"\r\n")
+            for line in lines:
+                fields = line.decode("ascii").split("*")[0].split(",")
+                if fields[0].endswith("RMC") and fields[2] == "A":
+                    rmcs.append(fields)
+        sock.close()
+        _stop(proc)
+    assert len(rmcs) >= 20
+    assert all(f[7] and f[8] for f in rmcs)  # speed (knots) and course, every one
+    assert all(float(f[7]) >= 0.0 and 0.0 <= float(f[8]) < 360.0 for f in rmcs)
