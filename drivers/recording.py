@@ -325,8 +325,10 @@ class RecordingTee(ByteSource):
         self._inner.open()
 
     def close(self) -> None:
-        self._inner.close()
-        self._recorder.close()
+        try:
+            self._inner.close()
+        finally:
+            self._recorder.close()
 
     def fileno(self) -> int | None:
         return self._inner.fileno()

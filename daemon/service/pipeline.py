@@ -139,16 +139,31 @@ class Pipeline:
         self._thread = threading.Thread(target=self._reader, name="markovgps-reader", daemon=True)
         self._thread.start()
 
-    async def stop(self) -> None:
-        """Stop the reader (closing the source unblocks it) and flush what is pending."""
+    async def stop(self, timeout_s: float = 1.0) -> bool:
+        """Stop the reader (closing the source unblocks most reads) and flush what is pending.
+
+        Waits at most ``timeout_s`` for the reader thread; one stuck in a call that closing
+        does not interrupt (a TCP ``connect`` to a host that does not answer) is abandoned:
+        it is a daemon thread and finds the stop flag when the call returns. Returns True
+        when the thread ended in time. Never raises.
+        """
         self._stop.set()
         self._unwatch()
         self._given_back.set()
         with contextlib.suppress(Exception):
             self.source.close()
-        if self._thread is not None:
-            await asyncio.to_thread(self._thread.join, 2.0)
-        self._deliver(self.decoder.flush())
+        deadline = time.monotonic() + timeout_s
+        thread = self._thread
+        while thread is not None and thread.is_alive() and time.monotonic() < deadline:
+            await asyncio.sleep(0.02)  # polled: a join in an executor would outlive the loop
+        ended = thread is None or not thread.is_alive()
+        if not ended:
+            log.warning("%s: reader still blocked after %.1f s: abandoned", self.path, timeout_s)
+        try:
+            self._deliver(self.decoder.flush())
+        except Exception:  # noqa: BLE001 - a stop must always complete
+            log.exception("%s: flushing the decoder at stop", self.path)
+        return ended
 
     @property
     def active(self) -> bool:

@@ -56,6 +56,8 @@ log = logging.getLogger(__name__)
 
 STATE_FILE = "filter-state.json"
 TICK_S = 0.25
+#: What a SIGTERM may take at most, end to end (systemd's TimeoutStopSec is far longer).
+STOP_BUDGET_S = 1.6
 
 
 def filter_settings(cfg: Config) -> FilterSettings:
@@ -266,14 +268,23 @@ class Service:
         try:
             await self._stop.wait()
         finally:
-            sdnotify.stopping()
-            ticker.cancel()
-            watchdog.cancel()
-            if self.pipeline is not None:
-                await asyncio.wait_for(self.pipeline.stop(), 1.5)
-            self._save_state()
-            await self.server.close()
+            await self._shut_down(ticker, watchdog)
         return 0
+
+    async def _shut_down(self, *tasks: asyncio.Task[None]) -> None:
+        """Stop everything within :data:`STOP_BUDGET_S`, whatever the source is doing: a
+        reader stuck in a blocking call is abandoned, the state is saved and the recording
+        closed (by the source's close) in any case. Never raises."""
+        sdnotify.stopping()
+        for task in tasks:
+            task.cancel()
+        if self.pipeline is not None:
+            await self.pipeline.stop(STOP_BUDGET_S / 2)
+        self._save_state()
+        try:
+            await asyncio.wait_for(self.server.close(), STOP_BUDGET_S / 4)
+        except TimeoutError:
+            log.warning("closing the listeners took over %.1f s: left to the exit", STOP_BUDGET_S / 4)
 
     def _alive(self) -> bool:
         p = self.pipeline
