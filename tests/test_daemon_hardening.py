@@ -7,7 +7,6 @@ and checks what a user or systemd would see: exit status, time, log lines, files
 from __future__ import annotations
 
 import json
-import signal
 import socket
 import subprocess
 import sys
@@ -16,10 +15,10 @@ import time
 from pathlib import Path
 
 from conftest import free_port
+from test_daemon_e2e import Client, _config, _stop, _tpvs, daemon
 
 from markovgps.drivers.sources.sim import SimSource
 from markovgps.drivers.sources.uri import SimSettings
-from test_daemon_e2e import Client, _config, _stop, _tpvs, daemon
 
 CLI = [sys.executable, "-m", "markovgps.daemon.commands.cli"]
 

@@ -161,7 +161,7 @@ class Pipeline:
             log.warning("%s: reader still blocked after %.1f s: abandoned", self.path, timeout_s)
         try:
             self._deliver(self.decoder.flush())
-        except Exception:  # noqa: BLE001 - a stop must always complete
+        except Exception:
             log.exception("%s: flushing the decoder at stop", self.path)
         return ended
 

@@ -284,7 +284,7 @@ class Service:
         try:
             await asyncio.wait_for(self.server.close(), STOP_BUDGET_S / 4)
         except TimeoutError:
-            log.warning("closing the listeners took over %.1f s: left to the exit", STOP_BUDGET_S / 4)
+            log.warning("closing the listeners took over %.1f s", STOP_BUDGET_S / 4)
 
     def _alive(self) -> bool:
         p = self.pipeline
