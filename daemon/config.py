@@ -45,6 +45,7 @@ from markovgps.daemon.toml_schema import (
     ConfigProblem,
     Problems,
     absolute_path,
+    all_of,
     build,
     checks,
     convert,
@@ -127,11 +128,32 @@ _HOST_NAME = re.compile(r"[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?")
 _POSITIVE = range_check(0.0, low_open=True)
 _NON_NEGATIVE = range_check(0.0)
 _AT_LEAST_ONE = range_check(1)
+# Physical bounds: what the filter can square, exponentiate and invert in float64 without
+# overflow or underflow (a sigma squared, beta^3 in sigma_w^2 = 4 beta^3 sigma_u^2, and the
+# covariances built from them stay within about 1e-30..1e30).
+_SIGMA_BOUND = range_check(high=1e6, why="m or m/s: larger ones overflow the filter")
+_SIGMA = all_of(_NON_NEGATIVE, _SIGMA_BOUND)
+_POSITIVE_SIGMA = all_of(_POSITIVE, _SIGMA_BOUND)
+_RATE = range_check(
+    1e-6, 100.0, why="1/s: correlation times from 10 ms to 11 days; others overflow the filter"
+)
+#: Clients at once: each is a file descriptor, and the listen backlog is a C int.
+MAX_CLIENTS_LIMIT = 65535
 
 
 def _ordered_positive_pair(value: tuple[float, float]) -> None:
     if not 0.0 < value[0] < value[1]:
         raise CheckError("[low, high] with 0 < low < high")
+
+
+def _each_of_pair(check: Any) -> Any:
+    """A check of both ends of a [low, high] pair with ``check``."""
+
+    def pair(value: tuple[float, float]) -> None:
+        for end in value:
+            check(end)
+
+    return pair
 
 
 def _unix_socket_path(value: str) -> None:
@@ -258,7 +280,10 @@ class ListenConfig:
     )
     nmea_tcp: tuple[str, ...] = field(default=(), metadata=checks(each=_host_port))
     allow_remote: bool = False
-    max_clients: int = field(default=128, metadata=checks(_AT_LEAST_ONE))
+    max_clients: int = field(
+        default=128,
+        metadata=checks(range_check(1, MAX_CLIENTS_LIMIT, why="one file descriptor each")),
+    )
     client_queue_bytes: int = field(default=262144, metadata=checks(range_check(1024)))
 
     @property
@@ -289,8 +314,8 @@ class MotionConfig:
     """``[motion]``: the vehicle model of MODEL.md section 3 (the same on every axis)."""
 
     model: MotionModel = MotionModel.QUASI_STATIC
-    alpha_per_s: float = field(default=0.05, metadata=checks(_POSITIVE))
-    sigma_x_mps: float = field(default=0.03, metadata=checks(_NON_NEGATIVE))
+    alpha_per_s: float = field(default=0.05, metadata=checks(_RATE))
+    sigma_x_mps: float = field(default=0.03, metadata=checks(_SIGMA))
 
 
 #: The alpha (1/s) and sigma_x (m/s) of each motion model.
@@ -307,10 +332,10 @@ class MeasurementConfig:
 
     velocity: VelocityModel = VelocityModel.DOPPLER
     sigma_p_m: tuple[float, float, float] = field(
-        default=(0.3, 0.3, 0.6), metadata=checks(each=_POSITIVE)
+        default=(0.3, 0.3, 0.6), metadata=checks(each=_POSITIVE_SIGMA)
     )
     sigma_v_mps: tuple[float, float, float] = field(
-        default=(0.1, 0.1, 0.2), metadata=checks(each=_POSITIVE)
+        default=(0.1, 0.1, 0.2), metadata=checks(each=_POSITIVE_SIGMA)
     )
     use_gst: bool = True
     gst_reference_time_s: float = field(default=600.0, metadata=checks(_POSITIVE))
@@ -320,8 +345,8 @@ class MeasurementConfig:
 class ErrorAxisConfig:
     """``[filter.error.<axis>]``: the second-order Gauss-Markov error (MODEL.md section 2)."""
 
-    beta_per_s: float = field(default=0.01, metadata=checks(_POSITIVE))
-    sigma_u_m: float = field(default=1.5, metadata=checks(_NON_NEGATIVE))
+    beta_per_s: float = field(default=0.01, metadata=checks(_RATE))
+    sigma_u_m: float = field(default=1.5, metadata=checks(_SIGMA))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -330,10 +355,12 @@ class ErrorConfig:
 
     source: ErrorSource = ErrorSource.CONFIGURED
     adaptive_beta_range_per_s: tuple[float, float] = field(
-        default=(0.001, 0.1), metadata=checks(_ordered_positive_pair, _POSITIVE)
+        default=(0.001, 0.1),
+        metadata=checks(all_of(_ordered_positive_pair, _each_of_pair(_RATE)), _POSITIVE),
     )
     adaptive_sigma_u_range_m: tuple[float, float] = field(
-        default=(0.1, 50.0), metadata=checks(_ordered_positive_pair, _POSITIVE)
+        default=(0.1, 50.0),
+        metadata=checks(all_of(_ordered_positive_pair, _each_of_pair(_SIGMA_BOUND)), _POSITIVE),
     )
     east: ErrorAxisConfig = field(default_factory=ErrorAxisConfig)
     north: ErrorAxisConfig = field(default_factory=ErrorAxisConfig)
@@ -452,7 +479,7 @@ def _check_across(cfg: Config, out: Problems) -> None:
     frame = cfg.frame
     if frame.reference is FrameReference.FIXED:
         for name in ("lat_deg", "lon_deg", "alt_m"):
-            if getattr(frame, name) is None:
+            if getattr(frame, name) is None and not out.has(f"frame.{name}"):
                 out.add(
                     f"frame.{name}",
                     'a number (required with frame.reference = "fixed")',
@@ -505,14 +532,21 @@ def load_config(path: Path | None) -> Config:
         return DEFAULTS
     out = Problems(str(path))
     try:
-        with path.open("rb") as stream:
-            tables = tomllib.load(stream)
+        # utf-8-sig: a byte-order mark (Windows editors write one) is accepted and skipped
+        tables = tomllib.loads(path.read_bytes().decode("utf-8-sig"))
     except OSError as err:
         out.add("", "a readable TOML file", err.strerror or str(err))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         out.add("", "valid TOML (UTF-8)", str(err))
+    except RecursionError:
+        out.add("", "valid TOML", "arrays or tables nested too deeply to read")
     out.raise_if_any()
-    return parse_config(tables, str(path))
+    try:
+        return parse_config(tables, str(path))
+    except RecursionError:  # a deep array that TOML could read but a check could not walk
+        out.add("", "a configuration", "arrays or tables nested too deeply to check")
+        out.raise_if_any()
+        raise
 
 
 # -- command-line overrides --

@@ -80,6 +80,10 @@ class Problems:
     def add(self, key: str, expected: str, found: str, hint: str = "") -> None:
         self.items.append(ConfigProblem(self.file, key, expected, found, hint))
 
+    def has(self, key: str) -> bool:
+        """True when a problem was recorded for ``key`` already."""
+        return any(p.key == key for p in self.items)
+
     def raise_if_any(self) -> None:
         if self.items:
             raise ConfigInvalidError(self.items)
@@ -119,20 +123,34 @@ def range_check(
     *,
     low_open: bool = False,
     high_open: bool = False,
+    why: str = "",
 ) -> Check:
-    """A check that a number lies in the interval; its text reads ``a value > 0`` etc."""
+    """A check that a number lies in the interval; its text reads ``a value > 0`` etc.,
+    followed by `` (why)`` when ``why`` says why the bound is there."""
     if low is not None and high is not None:
         text = f"a value in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
     elif low is not None:
         text = f"a value {'>' if low_open else '>='} {low:g}"
     else:
         text = f"a value {'<' if high_open else '<='} {high:g}"
+    if why:
+        text += f" ({why})"
 
     def check(value: float) -> None:
         if low is not None and (value <= low if low_open else value < low):
             raise CheckError(text)
         if high is not None and (value >= high if high_open else value > high):
             raise CheckError(text)
+
+    return check
+
+
+def all_of(*each: Check) -> Check:
+    """A check that passes when every check in ``each`` does; the first failure is reported."""
+
+    def check(value: Any) -> None:
+        for one in each:
+            one(value)
 
     return check
 

@@ -14,6 +14,7 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
 from conftest import free_port
 from test_daemon_e2e import Client, _config, _stop, _tpvs, daemon
 
@@ -101,3 +102,68 @@ def test_sigterm_while_the_tcp_receiver_is_reconnecting_exits_0_and_saves_state(
         [*CLI, "decode", str(recording)], capture_output=True, text=True, timeout=60, check=True
     )
     assert replayed.stdout.count('"class":"TPV"') >= 3
+
+
+DEEP = "[" * 3000 + "]" * 3000
+
+
+@pytest.mark.parametrize("command", ["check-config", "run"])
+@pytest.mark.parametrize(
+    ("text", "key", "reason"),
+    [
+        ("[filter.error.east]\nsigma_u_m = 1e160\n", "filter.error.east.sigma_u_m", "<= 1e+06"),
+        ("[motion]\nsigma_x_mps = 1e160\n", "motion.sigma_x_mps", "<= 1e+06"),
+        ("[motion]\nalpha_per_s = 1e-300\n", "motion.alpha_per_s", "[1e-06, 100]"),
+        ("[listen]\nmax_clients = 2147483648\n", "listen.max_clients", "[1, 65535]"),
+        (f"deep = {DEEP}\n", "", "nested too deeply"),
+        (
+            '[frame]\nreference = "fixed"\nlat_deg = 95\nlon_deg = 13\nalt_m = 40\n',
+            "frame.lat_deg",
+            "[-90, 90]",
+        ),
+    ],
+)
+def test_absurd_configuration_is_one_clear_error_and_exit_78(
+    tmp_path: Path, command: str, text: str, key: str, reason: str
+) -> None:
+    """Item 2: each is reported once, naming file, key and reason, by both commands alike."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text + '[device]\nuri = "sim:"\n')
+    args = [command, str(bad)] if command == "check-config" else [command, "--config", str(bad)]
+    res = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=60, check=False)
+    assert res.returncode == 78, res.stderr
+    assert "Traceback" not in res.stderr
+    (line,) = [x for x in res.stderr.splitlines() if str(bad) in x]  # one problem, once
+    assert reason in line
+    assert f"{bad}: {key}:" in line if key else f"{bad}: expected" in line
+
+
+def test_a_byte_order_mark_is_accepted(tmp_path: Path) -> None:
+    """Item 2: a configuration saved by an editor that writes a UTF-8 BOM."""
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b'\xef\xbb\xbf[device]\nuri = "sim:?seed=9"\n')
+    res = subprocess.run(
+        [*CLI, "check-config", str(path)], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert res.returncode == 0, res.stderr
+    assert 'uri = "sim:?seed=9"' in res.stdout
+
+
+def test_the_extreme_valid_error_models_run_without_overflow(tmp_path: Path) -> None:
+    """Item 2: the bounds are what the filter can take: the largest sigmas and both ends of
+    the rates still give smoothed fixes."""
+    port = free_port()
+    extra = (
+        "[motion]\nalpha_per_s = 100.0\nsigma_x_mps = 1e6\n"
+        "[measurement]\nsigma_p_m = [1e6, 1e-3, 1.0]\nsigma_v_mps = [1e6, 1e-3, 1.0]\n"
+        "[filter.error.east]\nbeta_per_s = 100.0\nsigma_u_m = 1e6\n"
+        "[filter.error.north]\nbeta_per_s = 1e-6\nsigma_u_m = 1e6\n"
+        "[filter.error.up]\nbeta_per_s = 1e-6\nsigma_u_m = 0.0\n"
+    )
+    with daemon(_config(tmp_path, port, "sim:?seed=8&speed=10", extra)) as proc:
+        client = Client(port)
+        objs = client.until(lambda o: len(_tpvs(o)) >= 5)
+        client.close()
+        out = _stop(proc)
+    assert all("lat" in t and "lon" in t for t in _tpvs(objs)), objs[-3:]
+    assert "Traceback" not in out and "Error" not in out, out
