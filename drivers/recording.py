@@ -321,6 +321,10 @@ class RecordingTee(ByteSource):
     def live(self) -> bool:
         return self._inner.live
 
+    @property
+    def connected(self) -> bool:
+        return self._inner.connected
+
     def open(self) -> None:
         self._inner.open()
 

@@ -7,6 +7,7 @@ and checks what a user or systemd would see: exit status, time, log lines, files
 from __future__ import annotations
 
 import json
+import signal
 import socket
 import subprocess
 import sys
@@ -167,3 +168,81 @@ def test_the_extreme_valid_error_models_run_without_overflow(tmp_path: Path) -> 
         out = _stop(proc)
     assert all("lat" in t and "lon" in t for t in _tpvs(objs)), objs[-3:]
     assert "Traceback" not in out and "Error" not in out, out
+
+
+def _ask(port: int, request: bytes, cls: str) -> dict[str, object]:
+    """The first ``cls`` object a fresh connection gets in reply to ``request``."""
+    with socket.create_connection(("127.0.0.1", port), 5.0) as sock:
+        sock.sendall(request)
+        buf = b""
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            data = sock.recv(65536)
+            assert data, f"closed without a {cls}: {buf!r}"
+            buf += data
+            for line in buf.split(b"\r\n")[:-1]:
+                obj = json.loads(line)
+                if obj.get("class") == cls:
+                    assert isinstance(obj, dict)
+                    return obj
+    raise AssertionError(f"no {cls} in {buf!r}")
+
+
+def _devices(port: int) -> list[dict[str, object]]:
+    devices = _ask(port, b"?DEVICES;\n", "DEVICES")["devices"]
+    assert isinstance(devices, list)
+    return devices
+
+
+def test_sighup_applies_a_reload_whole_or_not_at_all(tmp_path: Path) -> None:
+    """Items 3 and 7: a reload that validates but cannot be applied (its recording directory
+    cannot be made) changes nothing and says so; a later valid one that changes the device
+    takes effect, and the old device leaves DEVICES."""
+    port = free_port()
+    config = _config(tmp_path, port, "sim:?seed=3&speed=10")
+    good = config.read_text()
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    with daemon(config) as proc:
+        client = Client(port)
+        client.until(lambda o: len(_tpvs(o)) >= 2)
+        config.write_text(
+            good.replace("seed=3", "seed=4")
+            + f'[recording]\nenabled = true\ndirectory = "{blocker / "rec"}"\n'
+        )
+        proc.send_signal(signal.SIGHUP)
+        time.sleep(1.5)
+        n = len(client.objects)
+        client.until(lambda o: len(_tpvs(o[n:])) >= 3)  # still serving the old device
+        assert {t["device"] for t in _tpvs(client.objects[n:])} == {"sim:?seed=3&motion=static"}
+        assert [d["path"] for d in _devices(port)] == ["sim:?seed=3&motion=static"]
+        config.write_text(good.replace("seed=3", "seed=4"))
+        proc.send_signal(signal.SIGHUP)
+        client.until(
+            lambda o: any(t["device"] == "sim:?seed=4&motion=static" for t in _tpvs(o[n:]))
+        )
+        (device,) = _devices(port)
+        assert device["path"] == "sim:?seed=4&motion=static"
+        assert isinstance(device.get("activated"), str)
+        client.close()
+        out = _stop(proc)
+    assert "reload not applied, keeping the running configuration" in out, out
+    assert "configuration reloaded" in out and "(device reopened)" in out, out
+    assert "Task exception was never retrieved" not in out and "Traceback" not in out, out
+
+
+def test_a_device_absent_at_start_is_listed_not_activated(tmp_path: Path) -> None:
+    """Item 7: a serial device that does not exist yet: DEVICES has it without
+    ``activated``, POLL counts no active device."""
+    port = free_port()
+    missing = tmp_path / "no-such-tty"
+    with daemon(_config(tmp_path, port, f"serial:{missing}")) as proc:
+        client = Client(port)
+        time.sleep(1.0)
+        (device,) = _devices(port)
+        assert device["path"] == str(missing)
+        assert "activated" not in device, device
+        assert _ask(port, b'?WATCH={"enable":false};?POLL;\n', "POLL")["active"] == 0
+        client.close()
+        out = _stop(proc)
+    assert "unavailable" in out

@@ -194,7 +194,8 @@ class Pipeline:
         hint = getattr(self.source, "date_hint", None)  # a replayed gpsd log's "# Date:"
         if hint is not None:
             loop.call_soon_threadsafe(self.decoder.set_date_hint, hint)
-        loop.call_soon_threadsafe(self._device_changed, True)
+        # a reconnecting source opens with its device absent: listed, but not activated
+        loop.call_soon_threadsafe(self._device_changed, self.source.connected, True)
         while not self._stop.is_set():
             try:
                 if self._hand_over(loop):
@@ -341,11 +342,14 @@ class Pipeline:
         if self.on_epoch is not None:
             self.on_epoch(smoothed)
 
-    def _device_changed(self, active: bool) -> None:
-        if active == self._active:
+    def _device_changed(self, active: bool, first: bool = False) -> None:
+        """The device came or went; ``first``: the state after the first open."""
+        if active == self._active and not first:
             return
+        if first and active == self._active and self.path in self.server.devices:
+            return  # the state callback told it already
         self._active = active
-        if not active:
+        if not active and not first:
             self.counters.source_losses += 1
         dev = gpsd_json.device_object(
             self.path,

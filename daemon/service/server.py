@@ -467,7 +467,13 @@ class GpsdServer:
             return [obj for path, obj in cache.items() if policy.wants_device(path or None)]
 
         tpvs = cached(self._last_tpv)
-        active = sum(1 for t in tpvs if isinstance(t.get("mode"), int) and t["mode"] != 0)
+        active = sum(  # gpsd: devices that have seen data; a lost one is not active
+            1
+            for t in tpvs
+            if isinstance(t.get("mode"), int)
+            and t["mode"] != 0
+            and "activated" in self.devices.get(self._cache_key(t), {"activated": True})
+        )
         return gpsd_json.poll_object(
             time_s=time.time(),
             tpvs=tpvs,
@@ -556,3 +562,12 @@ class GpsdServer:
         self.devices[path] = {k: v for k, v in device.items() if k != "activated"}
         self._to_json_watchers(gpsd_json.device_object(path, deactivated=True))
         self.publish_tpv(gpsd_json.tpv_no_fix(path))
+
+    def device_removed(self, path: str) -> None:
+        """``path`` is no longer served (a reload replaced it): it leaves DEVICES and the
+        ``?POLL`` caches, and JSON watchers get gpsd's ``"activated":0`` notice."""
+        if self.devices.pop(path, None) is None:
+            return
+        for cache in (self._last_tpv, self._last_gst, self._last_sky):
+            cache.pop(path, None)
+        self._to_json_watchers(gpsd_json.device_object(path, deactivated=True))

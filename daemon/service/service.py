@@ -147,8 +147,10 @@ class Service:
         self._last_save_mono_s = time.monotonic()
 
     # -- building blocks -----------------------------------------------------
-    def _open_source(self) -> ByteSource | EpochSource:
-        cfg = self.cfg
+    def _open_source(self, cfg: Config | None = None) -> ByteSource | EpochSource:
+        """The (unopened) source of ``cfg`` (default: the running configuration), with its
+        recorder; raises UriError or OSError (a recording directory it cannot create)."""
+        cfg = cfg or self.cfg
         setup = [bytes.fromhex(h) for h in cfg.device.setup]
         source = open_source(cfg.device.uri, setup=setup, on_state=self._on_source_state)
         if cfg.recording.enabled and isinstance(source, ByteSource):
@@ -170,8 +172,8 @@ class Service:
         if self.pipeline is not None:
             self.pipeline.on_source_state(active, path)
 
-    def _start_pipeline(self) -> None:
-        source = self._open_source()
+    def _start_pipeline(self, source: ByteSource | EpochSource | None = None) -> None:
+        source = source or self._open_source()
         truth = getattr(source, "truth", None)
         self.pipeline = Pipeline(
             source,
@@ -223,31 +225,62 @@ class Service:
         self._stop.set()
 
     async def reload(self) -> None:
-        """SIGHUP: validate the configuration again; keep the old one if the new one is bad."""
+        """SIGHUP: the configuration is validated and applied as a whole, or not at all.
+
+        Everything the new configuration needs (its filter, its source and recorder when the
+        device or the recording changed) is built before anything is replaced; when any of
+        it fails the running configuration stays, untouched. The log says which happened.
+        Never raises (it runs as a task of its own).
+        """
         try:
             new = load_daemon_config(self.config_path, self.overrides)
         except ConfigError as exc:
             log.error("reload refused, keeping the running configuration:\n%s", exc)
             sdnotify.status("reload refused: configuration invalid (see the log)")
             return
-        old, self.cfg = self.cfg, new
-        logging.getLogger().setLevel(new.log.level.value.upper())
+        old = self.cfg
+        restart_source = self.pipeline is not None and (
+            new.device != old.device or new.recording != old.recording
+        )
+        source: ByteSource | EpochSource | None = None
+        try:
+            fix_filter = make_filter(new)
+            if restart_source:
+                source = self._open_source(new)
+        except Exception as exc:  # anything: the running configuration must survive it
+            if source is not None:
+                with contextlib.suppress(Exception):
+                    source.close()
+            log.error(
+                "reload not applied, keeping the running configuration: %s: %s",
+                new.loaded_from,
+                exc,
+            )
+            sdnotify.status("reload not applied (see the log)")
+            return
+        # -- from here on nothing that can fail on the new configuration's account
         snap = self.fix_filter.snapshot()
-        self.fix_filter = make_filter(new)
         if snap is not None:
-            self.fix_filter.restore(
+            fix_filter.restore(
                 snap, max_age_s=new.state.max_age_s, max_distance_m=new.state.max_distance_m
             )
+        self.cfg, self.fix_filter = new, fix_filter
+        logging.getLogger().setLevel(new.log.level.value.upper())
         if new.listen != old.listen:
             log.warning("listener changes take effect at the next restart")
         if self.pipeline is not None:
-            if new.device != old.device or new.recording != old.recording:
+            if source is not None:
                 await self.pipeline.stop()
-                self._start_pipeline()
+                self.server.device_removed(self.pipeline.path)
+                self._start_pipeline(source)
             else:
-                self.pipeline.fix_filter = self.fix_filter
+                self.pipeline.fix_filter = fix_filter
                 self.pipeline.silence_timeout_s = new.device.silence_timeout_s
-        log.info("configuration reloaded from %s", new.loaded_from)
+        log.info(
+            "configuration reloaded from %s: applied%s",
+            new.loaded_from,
+            " (device reopened)" if source is not None else "",
+        )
 
     # -- the run -------------------------------------------------------------
     async def run(self) -> int:

@@ -99,6 +99,12 @@ class SourceBase(abc.ABC):
         """False for replays and simulations."""
         return True
 
+    @property
+    def connected(self) -> bool:
+        """True while the device is there (after ``open``). A reconnecting source opens even
+        when the device is absent, and says so here."""
+        return True
+
     @abc.abstractmethod
     def open(self) -> None:
         """Acquire the device; raises DeviceError (DeviceLostError if it may come back)."""
