@@ -7,6 +7,7 @@ and checks what a user or systemd would see: exit status, time, log lines, files
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -19,7 +20,9 @@ import pytest
 from conftest import free_port
 from test_daemon_e2e import Client, _config, _stop, _tpvs, daemon
 
-from markovgps.drivers.sources.sim import SimSource
+from markovgps.daemon.config import bank_design, load_config
+from markovgps.daemon.tracking.fix_filter import STATE_VERSION
+from markovgps.drivers.sources.sim import SIM_SITE, SimSource
 from markovgps.drivers.sources.uri import SimSettings
 
 CLI = [sys.executable, "-m", "markovgps.daemon.commands.cli"]
@@ -246,3 +249,88 @@ def test_a_device_absent_at_start_is_listed_not_activated(tmp_path: Path) -> Non
         client.close()
         out = _stop(proc)
     assert "unavailable" in out
+
+
+def _state(config: Path) -> dict[str, object]:
+    """A valid saved state for ``config``'s model at the simulated site, a minute old."""
+    design = bank_design(load_config(config))
+    n = design.n_states
+    return {
+        "version": STATE_VERSION,
+        "design": repr(design),
+        "time_s": time.time() - 60.0,
+        "reference": list(SIM_SITE),
+        "x": [0.0] * n,
+        "P": [[100.0 if i == j else 0.0 for j in range(n)] for i in range(n)],
+        "adaptive": None,
+    }
+
+
+def _corrupt(name: str, state: dict[str, object]) -> object:
+    x, cov = state["x"], state["P"]
+    assert isinstance(x, list) and isinstance(cov, list)
+    if name == "nan-in-x":
+        x[1] = float("nan")
+    elif name == "inf-in-P":
+        cov[3][3] = float("inf")
+    elif name == "P-not-definite":
+        cov[0][0] = -100.0
+    elif name == "P-not-symmetric":
+        cov[0][1] = 50.0
+    elif name == "reference-of-two":
+        state["reference"] = list(SIM_SITE)[:2]
+    elif name == "empty-list":
+        return []
+    elif name == "null":
+        return None
+    return state
+
+
+@pytest.mark.parametrize(
+    ("name", "reason"),
+    [
+        ("valid", None),
+        ("nan-in-x", "x holds a value that is not finite"),
+        ("inf-in-P", "P holds a value that is not finite"),
+        ("P-not-definite", "P is not positive definite"),
+        ("P-not-symmetric", "P is not symmetric"),
+        ("reference-of-two", "reference is not a list of 3 numbers"),
+        ("empty-list", "not a JSON object (found list)"),
+        ("null", "not a JSON object (found NoneType)"),
+    ],
+)
+def test_a_saved_state_is_checked_before_it_is_used(
+    tmp_path: Path, name: str, reason: str | None
+) -> None:
+    """Item 4: a state that parses but cannot be right is not used, and the log says why;
+    the fixes are served as without it. A valid one is applied."""
+    port = free_port()
+    config = _config(tmp_path, port, "sim:?seed=11&speed=10")
+    (tmp_path / "state").mkdir()
+    state = _corrupt(name, _state(config))
+    (tmp_path / "state" / "filter-state.json").write_text(json.dumps(state))
+    with daemon(config) as proc:
+        client = Client(port)
+        objs = client.until(lambda o: len(_tpvs(o)) >= 5)
+        client.close()
+        out = _stop(proc)
+    assert "Traceback" not in out, out
+    assert all("lat" in t and "lon" in t and "eph" in t for t in _tpvs(objs)), objs[-3:]
+    if reason is None:
+        assert "filter-state.json applied" in out, out
+    else:
+        assert f"filter-state.json not used: {reason}" in out, out
+        assert "applied" not in out
+
+
+def test_a_fifo_at_the_state_path_does_not_block_the_daemon(tmp_path: Path) -> None:
+    """Item 4: only a regular file is opened, without blocking."""
+    port = free_port()
+    (tmp_path / "state").mkdir()
+    os.mkfifo(tmp_path / "state" / "filter-state.json")
+    with daemon(_config(tmp_path, port, "sim:?seed=12&speed=10")) as proc:
+        client = Client(port)
+        client.until(lambda o: len(_tpvs(o)) >= 2)
+        client.close()
+        out = _stop(proc)
+    assert "filter-state.json not used: not a regular file (a FIFO)" in out, out

@@ -48,6 +48,7 @@ from markovgps.daemon.service import sdnotify
 from markovgps.daemon.service.pipeline import Pipeline
 from markovgps.daemon.service.server import GpsdServer
 from markovgps.daemon.tracking.fix_filter import FilterSettings, FixFilter
+from markovgps.daemon.tracking.saved_state import read_state_file
 from markovgps.drivers.recording import Recorder, RecordingTee
 from markovgps.drivers.sources import open_source
 from markovgps.drivers.sources.base import ByteSource, EpochSource
@@ -114,19 +115,6 @@ def save_state(path: Path, state: dict[str, object]) -> None:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
-
-
-def load_state(path: Path) -> dict[str, object] | None:
-    """The saved state, or None when there is none or it is unreadable (logged)."""
-    try:
-        with path.open() as f:
-            state = json.load(f)
-    except FileNotFoundError:
-        return None
-    except (OSError, ValueError) as exc:
-        log.warning("ignoring unreadable filter state %s: %s", path, exc)
-        return None
-    return state if isinstance(state, dict) else None
 
 
 class Service:
@@ -198,16 +186,19 @@ class Service:
         return state_directory(self.cfg) / STATE_FILE
 
     def _restore_state(self) -> None:
-        state = load_state(self.state_path)
-        if state is None:
+        try:  # only a regular file, opened without blocking
+            state = read_state_file(self.state_path)
+        except FileNotFoundError:
+            return
+        except ValueError as exc:
+            log.warning("filter state %s not used: %s", self.state_path, exc)
             return
         st = self.cfg.state
-        if self.fix_filter.restore(state, max_age_s=st.max_age_s, max_distance_m=st.max_distance_m):
-            log.info(
-                "filter state from %s armed: applied at the first fix if it agrees", self.state_path
-            )
-        else:
-            log.info("filter state in %s is for another model: not restored", self.state_path)
+        origin = f"filter state {self.state_path}"
+        if self.fix_filter.restore(
+            state, max_age_s=st.max_age_s, max_distance_m=st.max_distance_m, origin=origin
+        ):
+            log.info("%s armed: applied at the first fix if it agrees", origin)
 
     def _save_state(self) -> None:
         snap = self.fix_filter.snapshot()

@@ -58,6 +58,7 @@ from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import KalmanBank, StepReport
 from markovgps.core.measurement import GstScaler
 from markovgps.daemon.service.gpsd_json import FilterReport, FixUncertainty
+from markovgps.daemon.tracking.saved_state import SavedState, check_state
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
 
 FloatArray = NDArray[np.float64]
@@ -177,7 +178,7 @@ class FixFilter:
         self.last_time_s: float | None = None
         self._quality: str | None = None
         self._streak = 0
-        self._restore: tuple[dict[str, object], float, float] | None = None
+        self._restore: tuple[SavedState, float, float, str] | None = None
 
     @property
     def bank(self) -> KalmanBank:
@@ -206,43 +207,55 @@ class FixFilter:
             ),
         }
 
-    def restore(self, state: dict[str, object], *, max_age_s: float, max_distance_m: float) -> bool:
+    def restore(
+        self,
+        state: object,
+        *,
+        max_age_s: float,
+        max_distance_m: float,
+        origin: str = "saved filter state",
+    ) -> bool:
         """Arm a saved state: it is applied at the first fix if it is younger than
         ``max_age_s`` then and that fix lies within ``max_distance_m`` of its estimate.
-        Returns False (and arms nothing) for a state of another version or model."""
-        if state.get("version") != STATE_VERSION or state.get("design") != repr(self.design):
+        Returns False (and arms nothing) for a state that fails
+        :func:`~.saved_state.check_state` (another version or model, a malformed, non-finite
+        or not positive-definite one); every reason a state is not used is logged, naming
+        ``origin``."""
+        checked = check_state(
+            state, version=STATE_VERSION, design=repr(self.design), n_states=self.design.n_states
+        )
+        if isinstance(checked, str):
+            log.warning("%s not used: %s", origin, checked)
             return False
-        learned = state.get("adaptive")
-        if self.adaptive_config is not None and isinstance(learned, dict):
+        if self.adaptive_config is not None and checked.adaptive is not None:
             try:  # the learned models come back at once; the Kalman state at the first fix
                 self.engine = AdaptiveFilter.from_state(
-                    self.design, learned, self.adaptive_config, **self._bank_options
+                    self.design, checked.adaptive, self.adaptive_config, **self._bank_options
                 )
-            except ModelError as exc:
-                log.warning("saved self-calibration state not used: %s", exc)
-        self._restore = (state, max_age_s, max_distance_m)
+            except (ModelError, ValueError, TypeError, KeyError, ArithmeticError) as exc:
+                log.warning("%s: self-calibration state not used: %s", origin, exc)
+        self._restore = (checked, max_age_s, max_distance_m, origin)
         return True
 
     def _apply_restore(self, epoch: Epoch, height: float) -> None:
-        state, max_age_s, max_distance_m = self._restore or ({}, 0.0, 0.0)
+        assert self._restore is not None
+        state, max_age_s, max_distance_m, origin = self._restore
         self._restore = None
         assert epoch.time_s is not None and epoch.lat_deg is not None
         assert epoch.lon_deg is not None
-        try:
-            t_saved = float(state["time_s"])  # type: ignore[arg-type]
-            ref = [float(v) for v in state["reference"]]  # type: ignore[attr-defined]
-            x = np.array(state["x"], dtype=np.float64)
-            P = np.array(state["P"], dtype=np.float64)
-        except (KeyError, TypeError, ValueError):
+        age = epoch.time_s - state.time_s
+        if not 0.0 < age <= max_age_s:
+            log.info("%s not used: its age at the first fix is %.0f s (limit %g s)",
+                     origin, age, max_age_s)  # fmt: skip
             return
-        N = self.design.n_states
-        age = epoch.time_s - t_saved
-        if not 0.0 < age <= max_age_s or x.shape != (N,) or P.shape != (N, N):
-            return
-        frame = LocalFrame(ref[0], ref[1], ref[2])
+        x, P = state.mean, state.covariance
+        frame = LocalFrame(*state.reference)
         e, n, _ = frame.enu_of(epoch.lat_deg, epoch.lon_deg, height)
         i = self.design.position_index
-        if math.hypot(float(e) - x[i[0]], float(n) - x[i[1]]) > max_distance_m:
+        distance_m = math.hypot(float(e) - x[i[0]], float(n) - x[i[1]])
+        if distance_m > max_distance_m:
+            log.info("%s not used: the first fix is %.0f m from it (limit %g m)",
+                     origin, distance_m, max_distance_m)  # fmt: skip
             return
         phi, q = self.bank.design.transition(age)
         self.frame = frame
@@ -251,6 +264,7 @@ class FixFilter:
         self.bank.started = False  # the next step only updates: the gap is predicted above
         self.last_time_s = None
         self.counters.restored = True
+        log.info("%s applied (%.0f s old, %.1f m from the first fix)", origin, age, distance_m)
 
     # -- the step ------------------------------------------------------------
     def process(self, epoch: Epoch) -> SmoothedFix:
