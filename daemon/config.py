@@ -65,6 +65,7 @@ __all__ = [  # the API the daemon and the CLI use; the problem types are re-expo
     "COMMAND_LINE",
     "DEFAULTS",
     "EX_CONFIG",
+    "LISTENER_KEYS",
     "MOTION_PRESETS",
     "SYSTEM_CONFIG_PATH",
     "Config",
@@ -137,6 +138,8 @@ _POSITIVE_SIGMA = all_of(_POSITIVE, _SIGMA_BOUND)
 _RATE = range_check(
     1e-6, 100.0, why="1/s: correlation times from 10 ms to 11 days; others overflow the filter"
 )
+#: The [listen] keys that name listeners.
+LISTENER_KEYS = ("tcp", "unix", "nmea_tcp")
 #: Clients at once: each is a file descriptor, and the listen backlog is a C int.
 MAX_CLIENTS_LIMIT = 65535
 
@@ -280,6 +283,12 @@ class ListenConfig:
     )
     nmea_tcp: tuple[str, ...] = field(default=(), metadata=checks(each=_host_port))
     allow_remote: bool = False
+    #: Not a key: which of tcp/unix/nmea_tcp come from the built-in defaults rather than the
+    #: file or ``--listen`` (a default listener that cannot be created is skipped, a named one
+    #: is fatal).
+    defaulted: frozenset[str] = field(
+        default=frozenset(LISTENER_KEYS), compare=False, metadata={"not_a_key": True}
+    )
     max_clients: int = field(
         default=128,
         metadata=checks(range_check(1, MAX_CLIENTS_LIMIT, why="one file descriptor each")),
@@ -519,7 +528,10 @@ def parse_config(tables: Mapping[str, Any], file: str = BUILT_IN) -> Config:
     cfg: Config = build(Config, tables, DEFAULTS, out, preset=_motion_preset)
     _check_across(cfg, out)
     out.raise_if_any()
-    return replace(cfg, loaded_from=file)
+    given = tables.get("listen")
+    named = set(given) if isinstance(given, dict) else set()
+    listen = replace(cfg.listen, defaulted=frozenset(LISTENER_KEYS) - named)
+    return replace(cfg, listen=listen, loaded_from=file)
 
 
 def load_config(path: Path | None) -> Config:
@@ -584,7 +596,9 @@ def apply_overrides(cfg: Config, overrides: Overrides) -> Config:
                 _listen_address(text, tcp, unix)
             except CheckError as bad:
                 out.add("--listen", bad.expected, describe(text))
-        listen = replace(listen, tcp=tuple(tcp), unix=tuple(unix))
+        listen = replace(
+            listen, tcp=tuple(tcp), unix=tuple(unix), defaulted=listen.defaulted - {"tcp", "unix"}
+        )
         _check_listeners(listen, out, {"tcp": "--listen"})
     if overrides.log_level is not None:
         level = convert(LogLevel, overrides.log_level, "--log-level", out)

@@ -334,3 +334,75 @@ def test_a_fifo_at_the_state_path_does_not_block_the_daemon(tmp_path: Path) -> N
         client.close()
         out = _stop(proc)
     assert "filter-state.json not used: not a regular file (a FIFO)" in out, out
+
+
+def _listen_config(tmp_path: Path, listen: str) -> Path:
+    path = tmp_path / "listen.toml"
+    path.write_text(
+        f'[device]\nuri = "sim:"\n[state]\ndirectory = "{tmp_path / "state"}"\n[listen]\n{listen}'
+    )
+    return path
+
+
+def _run_or_check(command: str, config: Path) -> subprocess.CompletedProcess[str]:
+    args = (
+        [command, str(config)] if command == "check-config" else [command, "--config", str(config)]
+    )
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=30, check=False)
+
+
+@pytest.mark.parametrize("command", ["run", "check-config"])
+@pytest.mark.parametrize("case", ["port-in-use", "missing-directory", "socket-served", "none"])
+def test_a_configured_listener_that_cannot_be_created_is_one_line_and_exit_78(
+    tmp_path: Path, command: str, case: str
+) -> None:
+    """Item 5 (and issue 11): one line naming the address and the reason, exit 78, which the
+    unit's RestartPreventExitStatus=78 does not restart; check-config says the same."""
+    holder: socket.socket | None = None
+    if case == "port-in-use":
+        holder = socket.create_server(("127.0.0.1", 0))
+        address = f"127.0.0.1:{holder.getsockname()[1]}"
+        listen, expected = f'tcp = ["{address}"]\nunix = []\n', (address, "Address already in use")
+    elif case == "missing-directory":
+        path = tmp_path / "no-dir" / "gps.sock"
+        listen = f'tcp = []\nunix = ["{path}"]\n'
+        expected = (str(path), f"the directory {path.parent} does not exist")
+    elif case == "socket-served":
+        path = tmp_path / "gps.sock"
+        holder = socket.socket(socket.AF_UNIX)
+        holder.bind(str(path))
+        holder.listen()
+        listen, expected = f'tcp = []\nunix = ["{path}"]\n', (str(path), "served by another")
+    else:
+        listen, expected = "tcp = []\nunix = []\n", ("no listener left", "")
+    try:
+        res = _run_or_check(command, _listen_config(tmp_path, listen))
+    finally:
+        if holder is not None:
+            holder.close()
+    assert res.returncode == 78, res.stderr
+    assert "Traceback" not in res.stderr
+    (line,) = [x for x in res.stderr.splitlines() if expected[0] in x]
+    assert expected[1] in line
+    if case == "socket-served":
+        assert path.exists()  # not taken over
+
+
+def test_a_default_listener_that_cannot_be_created_is_skipped_with_a_warning(
+    tmp_path: Path,
+) -> None:
+    """Issue 11: the built-in default Unix socket (/run/markovgps, made by systemd) is
+    skipped outside systemd with one warning; the named TCP listener serves."""
+    if Path("/run/markovgps").exists():
+        pytest.skip("/run/markovgps exists here: the default socket can be created")
+    port = free_port()
+    config = _listen_config(tmp_path, f'tcp = ["127.0.0.1:{port}"]\n')
+    check = _run_or_check("check-config", config)
+    assert check.returncode == 0, check.stderr
+    (warning,) = [x for x in check.stderr.splitlines() if "/run/markovgps/markovgps.sock" in x]
+    assert "skipped" in warning and "/run/markovgps does not exist" in warning
+    with daemon(config) as proc:
+        Client(port).close()
+        out = _stop(proc)
+    (warning,) = [x for x in out.splitlines() if "/run/markovgps/markovgps.sock" in x]
+    assert "WARNING" in warning and "/run/markovgps does not exist" in warning

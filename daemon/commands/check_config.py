@@ -2,8 +2,10 @@
 
 Prints the resolved configuration (the file merged over the built-in defaults, with the
 ``--device``/``--listen`` overrides) as a complete TOML file on stdout and exits 0, or prints
-every problem on stderr and exits 78 (EX_CONFIG). Without FILE it resolves as the daemon
-does: /etc/markovgps/markovgps.toml when it exists, else the built-in defaults.
+every problem on stderr and exits 78 (EX_CONFIG). It also says what ``run`` would do with the
+listeners (:mod:`markovgps.daemon.service.listeners`): a default one that cannot be created
+is a warning, a named one an error. Without FILE it resolves as the daemon does:
+/etc/markovgps/markovgps.toml when it exists, else the built-in defaults.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from markovgps.daemon.config import (
     load_daemon_config,
     overrides_from_args,
 )
+from markovgps.daemon.service.listeners import check_listeners
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -44,6 +47,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"invalid configuration ({count} problem{'s' * (count != 1)}):", file=sys.stderr)
         for problem in err.problems:
             print(f"  {problem}", file=sys.stderr)
+        return EX_CONFIG
+    warnings, fatal = check_listeners(cfg.listen)  # what `run` would do with the listeners
+    for warning in warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    if fatal is not None:
+        print(f"invalid configuration: {fatal}", file=sys.stderr)
         return EX_CONFIG
     sys.stdout.write(f"# markovgps configuration, resolved from {cfg.loaded_from}\n")
     sys.stdout.write(dump_config(cfg))

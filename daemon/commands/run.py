@@ -1,7 +1,9 @@
 """``markovgps run`` (and ``markovgpsd``): the daemon.
 
 Exit status: 0 after SIGTERM/SIGINT, 78 (EX_CONFIG) for an invalid
-configuration (systemd's RestartPreventExitStatus=78 then stops retrying).
+configuration or a configured listener that cannot be created (port in use, a Unix socket's
+directory missing or its socket served by another process: one line naming the address and
+the reason), so systemd's RestartPreventExitStatus=78 stops retrying.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from markovgps.daemon.config import (
     overrides_from_args,
     resolve_config_path,
 )
+from markovgps.daemon.service.listeners import ListenError
 from markovgps.daemon.service.service import Service
 
 
@@ -37,4 +40,8 @@ def run(args: argparse.Namespace) -> int:
         return EX_CONFIG
     logging.getLogger().setLevel(cfg.log.level.value.upper())
     service = Service(cfg, config_path=resolve_config_path(args.config), overrides=overrides)
-    return asyncio.run(service.run())
+    try:
+        return asyncio.run(service.run())
+    except ListenError as exc:  # one line; 78: systemd's RestartPreventExitStatus stops there
+        print(f"markovgps: {exc}", file=sys.stderr)
+        return EX_CONFIG

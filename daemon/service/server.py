@@ -66,7 +66,7 @@ NMEA_FD_NAME = "nmea"  # FileDescriptorName= of socket-activated plain-NMEA list
 _Report = Mapping[str, object]
 
 
-def _unix_socket_in_use(path: str) -> bool:
+def unix_socket_in_use(path: str) -> bool:
     """True when something accepts connections on the Unix socket ``path``."""
     try:
         if not stat.S_ISSOCK(os.stat(path).st_mode):
@@ -326,7 +326,7 @@ class GpsdServer:
         A stale socket file there is replaced; one that another process still serves raises
         ``OSError(EADDRINUSE)`` rather than being taken over.
         """
-        if _unix_socket_in_use(os.fspath(path)):
+        if unix_socket_in_use(os.fspath(path)):
             raise OSError(errno.EADDRINUSE, f"{os.fspath(path)} is served by another process")
         loop = asyncio.get_running_loop()
         listener = await loop.create_unix_server(

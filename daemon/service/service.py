@@ -42,11 +42,12 @@ from markovgps.daemon.config import (
     bank_design,
     gst_scaler,
     load_daemon_config,
-    parse_host_port,
 )
 from markovgps.daemon.service import sdnotify
+from markovgps.daemon.service.listeners import ListenError, open_listeners
 from markovgps.daemon.service.pipeline import Pipeline
 from markovgps.daemon.service.server import GpsdServer
+from markovgps.daemon.service.socket_activation import listen_sockets
 from markovgps.daemon.tracking.fix_filter import FilterSettings, FixFilter
 from markovgps.daemon.tracking.saved_state import read_state_file
 from markovgps.drivers.recording import Recorder, RecordingTee
@@ -173,12 +174,16 @@ class Service:
         self.pipeline.start()
 
     async def _start_listeners(self) -> list[str]:
-        listen = self.cfg.listen
-        return await self.server.start_listeners(
-            tcp=[parse_host_port(t) for t in listen.tcp],
-            unix=list(listen.unix),
-            nmea_tcp=[parse_host_port(t) for t in listen.nmea_tcp],
-        )
+        """systemd's sockets when it passed any, else the configured listeners (a default
+        one that cannot be created is skipped; a named one raises ListenError)."""
+        activated = listen_sockets()
+        if activated:
+            return await self.server.start_listeners(activated=activated)
+        try:
+            return await open_listeners(self.server, self.cfg.listen)
+        except ListenError:
+            await self.server.close()
+            raise
 
     # -- state -------------------------------------------------------------
     @property
