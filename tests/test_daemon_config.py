@@ -28,6 +28,7 @@ from markovgps.daemon.config import (
     load_config,
     load_daemon_config,
 )
+from markovgps.daemon.toml_schema import key_fields
 from markovgps.drivers.sources.uri import SerialSettings, TcpSettings
 
 REPO = Path(__file__).resolve().parents[1]
@@ -57,9 +58,7 @@ def schema_keys(cls: Any = cfgmod.Config, prefix: str = "") -> set[str]:
     """Every dotted key of the schema, optional ones included."""
     keys: set[str] = set()
     hints = get_type_hints(cls)
-    for f in dataclasses.fields(cls):
-        if f.name == "loaded_from":
-            continue
+    for f in key_fields(cls):  # not loaded_from, listen.defaulted: not keys
         dotted = prefix + f.name
         if dataclasses.is_dataclass(hints[f.name]):
             keys |= schema_keys(hints[f.name], dotted + ".")

@@ -380,10 +380,15 @@ def test_a_configured_listener_that_cannot_be_created_is_one_line_and_exit_78(
     finally:
         if holder is not None:
             holder.close()
-    assert res.returncode == 78, res.stderr
+    in_use = case in ("port-in-use", "socket-served") and command == "check-config"
+    # in use is the machine's state now (the daemon itself, or systemd's socket unit, may hold
+    # it): check-config warns that run would exit 78
+    assert res.returncode == (0 if in_use else 78), res.stderr
     assert "Traceback" not in res.stderr
     (line,) = [x for x in res.stderr.splitlines() if expected[0] in x]
     assert expected[1] in line
+    if in_use:
+        assert line.startswith("warning:") and "would exit 78" in line
     if case == "socket-served":
         assert path.exists()  # not taken over
 
@@ -406,3 +411,76 @@ def test_a_default_listener_that_cannot_be_created_is_skipped_with_a_warning(
         out = _stop(proc)
     (warning,) = [x for x in out.splitlines() if "/run/markovgps/markovgps.sock" in x]
     assert "WARNING" in warning and "/run/markovgps does not exist" in warning
+
+
+class _Lines:
+    """A raw client reading CRLF-separated JSON objects."""
+
+    def __init__(self, port: int) -> None:
+        deadline = time.monotonic() + 15.0
+        while True:  # the daemon may still be starting
+            try:
+                self.sock = socket.create_connection(("127.0.0.1", port), 5.0)
+                break
+            except ConnectionRefusedError:
+                assert time.monotonic() < deadline, "the daemon never listened"
+                time.sleep(0.1)
+        self.sock.settimeout(5.0)
+        self._buf = b""
+
+    def next(self, cls: str) -> dict[str, object]:
+        while True:
+            while b"\r\n" in self._buf:
+                line, self._buf = self._buf.split(b"\r\n", 1)
+                obj = json.loads(line)
+                if obj.get("class") == cls:
+                    assert isinstance(obj, dict)
+                    return obj
+            data = self.sock.recv(65536)
+            assert data, f"connection closed while waiting for {cls}"
+            self._buf += data
+
+
+def test_deeply_nested_requests_get_errors_and_one_log_line_per_10_s(tmp_path: Path) -> None:
+    """Item 6: 990 '[' after ?WATCH= (under the line limit) is an ERROR object, the session
+    goes on, and 200 of them log one line (plus the count when the client leaves)."""
+    port = free_port()
+    with daemon(_config(tmp_path, port, "sim:?seed=13&speed=10")) as proc:
+        client = _Lines(port)
+        for _ in range(200):
+            client.sock.sendall(b"?WATCH=" + b"[" * 990 + b"\n")
+            error = client.next("ERROR")
+            assert "nested deeper than" in str(error["message"])
+        client.sock.sendall(b"?VERSION;\n")
+        assert client.next("VERSION")["proto_major"] == 3  # still served
+        client.sock.close()
+        time.sleep(0.5)
+        out = _stop(proc)
+    assert "Traceback" not in out and "RecursionError" not in out, out
+    lines = [x for x in out.splitlines() if "nested deeper" in x or "request errors" in x]
+    assert len(lines) <= 3, lines  # 200 requests in well under 20 s: one line, one count
+    assert "more request errors not logged" in lines[-1], lines
+
+
+def test_a_request_without_terminator_is_answered_as_gpsd_does(tmp_path: Path) -> None:
+    """Issue 11: gps3 sends ?WATCH={...} with no ';' and no newline; a request whose JSON is
+    cut between two reads is still joined."""
+    port = free_port()
+    with daemon(_config(tmp_path, port, "sim:?seed=14&speed=10")) as proc:
+        gps3 = _Lines(port)
+        gps3.sock.sendall(b'?WATCH={"enable":true,"json":true}')
+        assert gps3.next("TPV")["mode"] in (1, 2, 3)
+        split = _Lines(port)
+        split.sock.sendall(b'?WATCH={"enable":true,')
+        time.sleep(0.3)
+        split.sock.sendall(b'"json":true}')
+        assert split.next("WATCH")["json"] is True
+        assert split.next("TPV")["mode"] in (1, 2, 3)
+        overlong = _Lines(port)
+        overlong.sock.sendall(b"?WATCH=" + b" " * 2000)  # the bound holds without a newline
+        with pytest.raises((AssertionError, ConnectionResetError)):
+            overlong.next("WATCH")
+        for c in (gps3, split, overlong):
+            c.sock.close()
+        out = _stop(proc)
+    assert "request line over 1024 bytes" in out

@@ -3,7 +3,8 @@
 A line is looked at only when it starts with ``?`` (gpsd ignores anything else). It may hold
 several commands, ``?NAME;`` or ``?NAME={json}`` with an optional ``;``, whitespace between.
 Commands are matched case-sensitively in gpsd's order (``?DEVICES`` before ``?DEVICE``).
-Anything unrecognised ends the line with an ``Unrecognized request`` error.
+Anything unrecognised ends the line with an ``Unrecognized request`` error; JSON nested
+deeper than :data:`MAX_NESTING` is an error too, found before it is decoded.
 
 :func:`apply_watch` implements gpsd's defaults for ``?WATCH={...}``: ``enable`` is true when
 missing, ``json``/``nmea``/``raw`` keep their previous values, ``scaled``/``timing``/
@@ -21,6 +22,9 @@ from dataclasses import dataclass
 
 COMMANDS = ("?DEVICES", "?WATCH", "?DEVICE", "?POLL", "?VERSION")
 _ECHO_MAX_CHARS = 80  # how much of an unrecognised request the ERROR repeats
+#: Deepest nesting of arrays and objects in a request's JSON (gpsd's own parser allows far
+#: less than Python's recursion limit; a WATCH needs 1).
+MAX_NESTING = 8
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,6 +44,7 @@ class BadCommand:
 
     message: str
     name: str | None = None
+    incomplete: bool = False  # the line ends inside a JSON argument: its rest may follow
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -76,10 +81,15 @@ def parse_line(line: str) -> list[Command | BadCommand]:
             result.append(BadCommand(f"Unrecognized request '{rest[:_ECHO_MAX_CHARS]}'"))
             break
         if after.startswith("="):
+            if _nested_deeper(after, MAX_NESTING):
+                message = f"Invalid {name[1:]}: JSON nested deeper than {MAX_NESTING} levels"
+                result.append(BadCommand(message, name[1:]))
+                break
             try:
                 argument, end = decoder.raw_decode(after, 1)
             except json.JSONDecodeError as err:
-                result.append(BadCommand(f"Invalid {name[1:]}: {err.msg}", name[1:]))
+                incomplete = err.pos >= len(after.rstrip()) or err.msg.startswith("Unterminated")
+                result.append(BadCommand(f"Invalid {name[1:]}: {err.msg}", name[1:], incomplete))
                 break
             if not isinstance(argument, dict):
                 message = f"Invalid {name[1:]}: argument is not an object"
@@ -91,6 +101,36 @@ def parse_line(line: str) -> list[Command | BadCommand]:
             result.append(Command(name[1:]))
         rest = after.lstrip("; \t")
     return result
+
+
+def is_incomplete(text: str) -> bool:
+    """True when ``text`` (a request without its line ending) stops inside a command's JSON
+    argument, so that its rest may still come; anything else is a whole request (gpsd treats
+    what one read returns as complete: gps3 sends ``?WATCH={...}`` with no terminator)."""
+    return any(isinstance(c, BadCommand) and c.incomplete for c in parse_line(text))
+
+
+def _nested_deeper(text: str, limit: int) -> bool:
+    """True when arrays/objects in ``text`` nest deeper than ``limit`` (strings skipped)."""
+    depth = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            if depth > limit:
+                return True
+        elif ch in "]}":
+            depth -= 1
+    return False
 
 
 _BOOL_MEMBERS = ("enable", "json", "nmea", "scaled", "timing", "split24", "pps", "markovgps")

@@ -91,7 +91,13 @@ def probe(spec: ListenerSpec) -> str | None:
 
 
 def check_listeners(listen: ListenConfig) -> tuple[list[str], str | None]:
-    """check-config's verdict: (warnings for skipped defaults, the fatal problem or None)."""
+    """check-config's verdict: (warnings, the fatal problem or None).
+
+    A default listener that cannot be created is a warning (``run`` skips it); a named one
+    is fatal, except when its address is in use: that is the machine's state now, not the
+    configuration's (the running daemon, or systemd's markovgps.socket, holds it), so it is
+    a warning that says what ``run`` would do.
+    """
     warnings: list[str] = []
     usable = 0
     for spec in listener_specs(listen):
@@ -100,6 +106,12 @@ def check_listeners(listen: ListenConfig) -> tuple[list[str], str | None]:
             usable += 1
         elif spec.default:
             warnings.append(f"listener {spec.described} would be skipped: {reason}")
+        elif reason.startswith(os.strerror(errno.EADDRINUSE)):
+            usable += 1
+            warnings.append(
+                f"listener {spec.described}: {reason} now; `run` would exit 78 unless it is "
+                "freed or systemd passes the socket"
+            )
         else:
             return warnings, f"cannot listen on {spec.described}: {reason}"
     if usable == 0:

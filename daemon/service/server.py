@@ -55,6 +55,7 @@ from markovgps.daemon.service.client_requests import (
     apply_watch,
     device_request_path,
     is_device_change,
+    is_incomplete,
     parse_line,
 )
 from markovgps.daemon.service.socket_activation import ActivatedSocket, listen_sockets
@@ -64,6 +65,8 @@ log = logging.getLogger(__name__)
 DEFAULT_PORT = 2948  # one above gpsd's 2947, so both can run side by side
 NMEA_FD_NAME = "nmea"  # FileDescriptorName= of socket-activated plain-NMEA listeners
 _Report = Mapping[str, object]
+#: A client's request errors are logged at most once per this period (with a count).
+REQUEST_ERROR_LOG_PERIOD_S = 10.0
 
 
 def unix_socket_in_use(path: str) -> bool:
@@ -141,6 +144,31 @@ class _Peer(asyncio.Protocol):
         self.transport = None
 
 
+class _RateLimitedLog:
+    """At most one log line per ``period_s``; the lines held back are counted and the count
+    goes into the next line (or the :meth:`flush` at disconnection)."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.suppressed = 0
+        self._last_mono_s: float | None = None
+
+    def warning(self, client: str, message: str) -> None:
+        now = time.monotonic()
+        if self._last_mono_s is not None and now - self._last_mono_s < self.period_s:
+            self.suppressed += 1
+            return
+        self._last_mono_s = now
+        held, self.suppressed = self.suppressed, 0
+        more = f" ({held} more since the last such line)" if held else ""
+        log.warning("client %s: %s%s", client, message, more)
+
+    def flush(self, client: str) -> None:
+        if self.suppressed:
+            log.warning("client %s: %d more request errors not logged", client, self.suppressed)
+            self.suppressed = 0
+
+
 class _GpsdClient(_Peer):
     """One gpsd-protocol client: its request parser and its WATCH policy."""
 
@@ -149,15 +177,19 @@ class _GpsdClient(_Peer):
         self.policy = WatchPolicy()
         self._pending = bytearray()
         self._idle_timer: asyncio.TimerHandle | None = None
+        self._errors = _RateLimitedLog(REQUEST_ERROR_LOG_PERIOD_S)
+        self._name = "?"
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         if self._accept(transport):
+            self._name = self.name
             self.send(gpsd_json.encode_line(gpsd_json.version_object()))
             self._restart_idle_timer()
 
     def connection_lost(self, exc: Exception | None) -> None:
         if self._idle_timer is not None:
             self._idle_timer.cancel()
+        self._errors.flush(self._name)
         super().connection_lost(exc)
 
     def _restart_idle_timer(self) -> None:
@@ -184,6 +216,10 @@ class _GpsdClient(_Peer):
         return self.policy.enable and (self.policy.nmea or self.policy.raw > 0)
 
     def data_received(self, data: bytes) -> None:
+        """Requests end at a newline; what is left after the last one is a whole request
+        too, as in gpsd (gps3 sends ``?WATCH={...}`` with no terminator), unless it stops
+        inside a JSON argument, whose rest then may follow. Either way a request is at most
+        ``max_line_bytes``: a longer one drops the client."""
         self._pending += data
         limit = self.server.max_line_bytes
         while self.transport is not None:
@@ -194,22 +230,34 @@ class _GpsdClient(_Peer):
             del self._pending[: end + 1]
             self._handle_line(line.rstrip(b"\r").decode("ascii", errors="replace"))
             self._restart_idle_timer()
-        if self.transport is not None and (
-            len(self._pending) > limit and self._pending.find(b"\n", 0, limit + 1) < 0
-        ):
+        if self.transport is None or not self._pending:
+            return
+        if len(self._pending) > limit and self._pending.find(b"\n", 0, limit + 1) < 0:
             self.server.counters.dropped_overlong += 1
             log.warning("dropping client %s: request line over %d bytes", self.name, limit)
             self.drop()
+            return
+        rest = self._pending.decode("ascii", errors="replace").rstrip("\r")
+        if self._pending.find(b"\n") < 0 and not is_incomplete(rest):
+            self._pending.clear()
+            self._handle_line(rest)
+            self._restart_idle_timer()
 
     def _handle_line(self, line: str) -> None:
         replies: list[_Report] = []
-        for command in parse_line(line):
-            if isinstance(command, BadCommand):
-                replies.append(gpsd_json.error_object(command.message))
-                if command.name == "WATCH":  # gpsd still reports DEVICES and WATCH
-                    replies.extend(self._watch(None))
-            else:
-                replies.extend(self._answer(command))
+        try:
+            for command in parse_line(line):
+                if isinstance(command, BadCommand):
+                    self._errors.warning(self._name, command.message)
+                    replies.append(gpsd_json.error_object(command.message))
+                    if command.name == "WATCH":  # gpsd still reports DEVICES and WATCH
+                        replies.extend(self._watch(None))
+                else:
+                    replies.extend(self._answer(command))
+        except (RecursionError, ValueError, TypeError) as exc:  # a parser gap: not fatal
+            message = f"Request not understood: {type(exc).__name__}"
+            self._errors.warning(self._name, message)
+            replies.append(gpsd_json.error_object(message))
         if replies:
             self.send(b"".join(gpsd_json.encode_line(r) for r in replies))
 
