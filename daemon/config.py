@@ -283,9 +283,9 @@ class ListenConfig:
     )
     nmea_tcp: tuple[str, ...] = field(default=(), metadata=checks(each=_host_port))
     allow_remote: bool = False
-    #: Not a key: which of tcp/unix/nmea_tcp come from the built-in defaults rather than the
-    #: file or ``--listen`` (a default listener that cannot be created is skipped, a named one
-    #: is fatal).
+    #: Not a key: which of tcp/unix/nmea_tcp hold the built-in default (left out of the file,
+    #: or set to the default's value) rather than listeners the file or ``--listen`` chose (a
+    #: default listener that cannot be created is skipped, a chosen one is fatal).
     defaulted: frozenset[str] = field(
         default=frozenset(LISTENER_KEYS), compare=False, metadata={"not_a_key": True}
     )
@@ -528,9 +528,14 @@ def parse_config(tables: Mapping[str, Any], file: str = BUILT_IN) -> Config:
     cfg: Config = build(Config, tables, DEFAULTS, out, preset=_motion_preset)
     _check_across(cfg, out)
     out.raise_if_any()
-    given = tables.get("listen")
-    named = set(given) if isinstance(given, dict) else set()
-    listen = replace(cfg.listen, defaulted=frozenset(LISTENER_KEYS) - named)
+    # a listener key left out, or set to its built-in default (as the example file does), is
+    # the default's: skipped with a warning when it cannot be created, not fatal
+    listen = replace(
+        cfg.listen,
+        defaulted=frozenset(
+            k for k in LISTENER_KEYS if getattr(cfg.listen, k) == getattr(DEFAULTS.listen, k)
+        ),
+    )
     return replace(cfg, listen=listen, loaded_from=file)
 
 

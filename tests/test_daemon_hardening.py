@@ -484,3 +484,33 @@ def test_a_request_without_terminator_is_answered_as_gpsd_does(tmp_path: Path) -
             c.sock.close()
         out = _stop(proc)
     assert "request line over 1024 bytes" in out
+
+
+@pytest.mark.parametrize("rcvbuf_bytes", [4096, 4 * 1024 * 1024])
+def test_a_client_that_stops_reading_is_dropped_after_5_s_of_output(
+    tmp_path: Path, rcvbuf_bytes: int
+) -> None:
+    """Item 8: a watcher that never reads is dropped once 5 s of its output wait unread,
+    whether they wait in our buffers (a small receive buffer) or in its own kernel receive
+    queue (a large one: TCP has acknowledged those bytes)."""
+    port = free_port()
+    with daemon(_config(tmp_path, port, "sim:?seed=15&speed=5")) as proc:
+        Client(port).close()  # listening
+        sock = socket.socket()
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
+        sock.connect(("127.0.0.1", port))
+        sock.sendall(b'?WATCH={"enable":true,"json":true};\n')
+        t0 = time.monotonic()
+        error = 0
+        while not error and time.monotonic() - t0 < 20.0:
+            time.sleep(0.25)
+            error = sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)  # RST: ECONNRESET
+        elapsed_s = time.monotonic() - t0
+        sock.close()
+        reader = Client(port)  # the others are still served
+        reader.until(lambda o: len(_tpvs(o)) >= 2)
+        reader.close()
+        out = _stop(proc)
+    assert error, f"not dropped in {elapsed_s:.1f} s: {out}"
+    assert 4.5 < elapsed_s < 12.0, elapsed_s
+    assert "it stopped reading" in out

@@ -228,7 +228,11 @@ def test_overlong_line_drops_only_that_client(ending: bytes) -> None:
         other = await watching(port)
         endless = await connect(port)
         await endless.send(b"?" + b"W" * 5000 + ending)
-        assert await asyncio.wait_for(endless.reader.read(), TIMEOUT_S) == b""  # closed
+        try:  # a dropped client is reset (SO_LINGER 0): its unread bytes are not kept
+            rest = await asyncio.wait_for(endless.reader.read(), TIMEOUT_S)
+        except ConnectionResetError:
+            rest = b""
+        assert rest == b""  # closed
         assert server.counters.dropped_overlong == 1
         server.publish_tpv(tpv(7))
         assert seq_of(await other.until("TPV")) == 7

@@ -35,12 +35,16 @@ in gpsd, a client that is not watching and sends nothing for ``idle_timeout_s`` 
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import errno
+import fcntl
 import logging
 import os
 import socket
 import stat
+import struct
+import termios
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -65,6 +69,8 @@ log = logging.getLogger(__name__)
 DEFAULT_PORT = 2948  # one above gpsd's 2947, so both can run side by side
 NMEA_FD_NAME = "nmea"  # FileDescriptorName= of socket-activated plain-NMEA listeners
 _Report = Mapping[str, object]
+#: How often every client's unread output is measured (s).
+BACKLOG_CHECK_S = 0.5
 #: A client's request errors are logged at most once per this period (with a count).
 REQUEST_ERROR_LOG_PERIOD_S = 10.0
 
@@ -95,12 +101,70 @@ class ServerCounters:
     dropped_overlong: int = 0
 
 
+def _kernel_backlog_bytes(sock: socket.socket, peer_window: list[int]) -> int:
+    """Bytes sent to ``sock``'s peer and not yet read by it, as far as the kernel shows:
+    ``SIOCOUTQ`` (our send queue: unsent and unacknowledged bytes; on a Unix socket every
+    byte the peer has not read) plus, over TCP, how far the peer's advertised window has
+    shrunk below the largest one it advertised (the bytes waiting in its receive queue,
+    which TCP has acknowledged). ``peer_window`` holds that largest window. 0 where the
+    platform tells nothing."""
+    try:
+        unsent = struct.unpack("i", fcntl.ioctl(sock.fileno(), termios.TIOCOUTQ, b"\0" * 4))[0]
+    except (OSError, AttributeError, ValueError):
+        return 0
+    if sock.family == socket.AF_UNIX:
+        return int(unsent)
+    try:
+        info = sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_INFO, _TCP_INFO_BYTES)
+    except (OSError, AttributeError):
+        return int(unsent)
+    if len(info) < _TCPI_SND_WND_OFFSET + 4:  # a kernel without tcpi_snd_wnd
+        return int(unsent)
+    (window,) = struct.unpack_from("I", info, _TCPI_SND_WND_OFFSET)
+    peer_window[0] = max(peer_window[0], window)
+    return int(unsent) + peer_window[0] - window
+
+
+#: struct tcp_info (linux/tcp.h): the offset of tcpi_snd_wnd (Linux >= 5.4), and a length
+#: that covers it.
+_TCPI_SND_WND_OFFSET = 228
+_TCP_INFO_BYTES = 256
+
+
+class _Backlog:
+    """When the bytes written to a client were written: buckets of (cumulative bytes at the
+    bucket's end, monotonic time of its first write), at most one per :data:`_BUCKET_S`."""
+
+    def __init__(self) -> None:
+        self.written = 0
+        self.buckets: collections.deque[tuple[int, float]] = collections.deque()
+        self.peer_window = [0]
+
+    def wrote(self, count: int, now_s: float) -> None:
+        self.written += count
+        if self.buckets and now_s - self.buckets[-1][1] < _BUCKET_S:
+            self.buckets[-1] = (self.written, self.buckets[-1][1])
+        else:
+            self.buckets.append((self.written, now_s))
+
+    def oldest_unread_s(self, unread: int, now_s: float) -> float:
+        """The age of the oldest byte not read, given ``unread`` bytes still waiting."""
+        delivered = self.written - unread
+        while self.buckets and self.buckets[0][0] <= delivered:
+            self.buckets.popleft()
+        return now_s - self.buckets[0][1] if self.buckets and unread > 0 else 0.0
+
+
+_BUCKET_S = 0.25
+
+
 class _Peer(asyncio.Protocol):
     """A connection with a bounded output: writes never wait, overflow drops the peer."""
 
     def __init__(self, server: GpsdServer) -> None:
         self.server = server
         self.transport: asyncio.Transport | None = None
+        self.backlog = _Backlog()
 
     @property
     def name(self) -> str:
@@ -133,10 +197,40 @@ class _Peer(asyncio.Protocol):
             self.drop()
             return
         transport.write(data)
+        self.backlog.wrote(len(data), time.monotonic())
+
+    def check_backlog(self, now_s: float) -> None:
+        """Drop the client when what it has not read, in our buffer and the kernel's
+        together, is over ``client_buffer_bytes`` or was written over ``max_unread_s`` ago
+        (more than that many seconds of its output, at the current rate, are waiting)."""
+        transport = self.transport
+        if transport is None or transport.is_closing():
+            return
+        sock = transport.get_extra_info("socket")
+        kernel = 0 if sock is None else _kernel_backlog_bytes(sock, self.backlog.peer_window)
+        unread = transport.get_write_buffer_size() + kernel
+        age_s = self.backlog.oldest_unread_s(unread, now_s)
+        server = self.server
+        if unread > server.client_buffer_bytes or age_s > server.max_unread_s:
+            server.counters.dropped_slow += 1
+            log.warning(
+                "dropping client %s: it stopped reading (%d bytes unread, the oldest %.1f s old)",
+                self.name,
+                unread,
+                age_s,
+            )
+            self.drop()
 
     def drop(self) -> None:
+        """Abort the connection; over TCP with a reset (SO_LINGER 0), so that the bytes it
+        did not read are discarded at once instead of lingering in the kernel behind a FIN
+        that a peer which does not read never receives."""
         self.server._forget(self)
         if self.transport is not None:
+            sock = self.transport.get_extra_info("socket")
+            if sock is not None and sock.family != socket.AF_UNIX:
+                with contextlib.suppress(OSError):
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
             self.transport.abort()
 
     def connection_lost(self, exc: Exception | None) -> None:
@@ -323,7 +417,11 @@ class GpsdServer:
     max_clients
         Connections served at once over all listeners; more are closed on accept.
     client_buffer_bytes
-        Unsent output a client may accumulate before it is dropped as not reading.
+        Output a client may have unread, in our buffer and the kernel's together, before it
+        is dropped as not reading.
+    max_unread_s
+        A client whose oldest unread byte was written longer ago than this is dropped as not
+        reading (checked every :data:`BACKLOG_CHECK_S`).
     max_line_bytes
         Longest request line accepted (gpsd allows 80 characters); a longer one drops the
         client.
@@ -339,12 +437,15 @@ class GpsdServer:
         *,
         max_clients: int = 256,
         client_buffer_bytes: int = 256 * 1024,
+        max_unread_s: float = 5.0,
         max_line_bytes: int = 1024,
         socket_send_buffer_bytes: int | None = 64 * 1024,
         idle_timeout_s: float | None = 900.0,
     ) -> None:
         self.max_clients = max_clients
         self.client_buffer_bytes = client_buffer_bytes
+        self.max_unread_s = max_unread_s
+        self._backlog_timer: asyncio.TimerHandle | None = None
         self.max_line_bytes = max_line_bytes
         self.socket_send_buffer_bytes = socket_send_buffer_bytes
         self.idle_timeout_s = idle_timeout_s
@@ -440,6 +541,8 @@ class GpsdServer:
 
     def _add_listener(self, listener: asyncio.Server) -> int:
         self._listeners.append(listener)
+        if self._backlog_timer is None:
+            self._check_backlogs()
         port = 0
         for sock in listener.sockets:
             address = sock.getsockname()
@@ -448,8 +551,18 @@ class GpsdServer:
                 port = int(address[1])
         return port
 
+    def _check_backlogs(self) -> None:
+        now_s = time.monotonic()
+        for peer in [*self._clients, *self._nmea_clients]:
+            peer.check_backlog(now_s)
+        loop = asyncio.get_running_loop()
+        self._backlog_timer = loop.call_later(BACKLOG_CHECK_S, self._check_backlogs)
+
     async def close(self) -> None:
         """Stop listening, close every client and remove the Unix sockets we created."""
+        if self._backlog_timer is not None:
+            self._backlog_timer.cancel()
+            self._backlog_timer = None
         for listener in self._listeners:
             listener.close()
         for peer in [*self._clients, *self._nmea_clients]:
