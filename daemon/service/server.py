@@ -120,7 +120,7 @@ def _kernel_backlog_bytes(sock: socket.socket, peer_window: list[int]) -> int:
         return int(unsent)
     if len(info) < _TCPI_SND_WND_OFFSET + 4:  # a kernel without tcpi_snd_wnd
         return int(unsent)
-    (window,) = struct.unpack_from("I", info, _TCPI_SND_WND_OFFSET)
+    window = int(struct.unpack_from("I", info, _TCPI_SND_WND_OFFSET)[0])
     peer_window[0] = max(peer_window[0], window)
     return int(unsent) + peer_window[0] - window
 
