@@ -3,8 +3,8 @@
 The rule (the same for ``run`` and ``check-config``): a listener that comes from the built-in
 defaults (``[listen]`` leaves that key out or sets it to the default's value, as the example
 file does, and no ``--listen`` replaced it) and cannot be created is skipped, with one
-warning naming its address and the reason (the default Unix
-socket's directory ``/run/markovgps`` exists only under systemd). A listener that the file or
+warning naming its address and the reason (the default Unix socket's directory
+``/run/markovgps`` exists only under systemd). A listener that the file or
 ``--listen`` names and that cannot be created is fatal: :class:`ListenError`, whose message
 is one line naming the key, the address and the reason; ``run`` exits 78 (EX_CONFIG, which
 the systemd units' ``RestartPreventExitStatus=78`` does not restart). No listener at all is
