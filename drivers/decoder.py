@@ -35,7 +35,7 @@ from .dcol import DcolDecoder
 from .epoch import Discards
 from .framing import Frame, Framer
 from .gpsd_log import parse_date_comment, parse_gpsd_log
-from .nmea import parse_sentence, sentence_address
+from .nmea import NmeaRangeError, parse_sentence, sentence_address
 from .recording import looks_like_recording, read_recording
 from .tsip import TsipDecoder
 
@@ -64,6 +64,7 @@ class DecoderCounters:
     bytes_discarded: int = 0
     bad_checksums: int = 0
     unparsed: int = 0  # well-framed sentences/packets whose content could not be decoded
+    out_of_range: int = 0  # of those, NMEA sentences with an impossible value (lat > 90, ...)
     late_sentences: int = 0  # sentences/packets for an epoch already emitted
     link_events: int = 0
     frames: dict[str, int] = field(default_factory=dict)
@@ -80,6 +81,7 @@ class StreamDecoder:
         self.tsip = TsipDecoder(device, date_hint)
         self.dcol = DcolDecoder(device)
         self._unparsed = 0
+        self._out_of_range = 0
         self._link_events = 0
         self._discards_seen = (-1, -1, -1)
         self._keys: dict[bytes, str] = {}  # sentence address -> cycle key
@@ -95,6 +97,7 @@ class StreamDecoder:
             bytes_discarded=stats.bytes_discarded,
             bad_checksums=stats.bad_checksums,
             unparsed=self._unparsed + self.tsip.unparsed,
+            out_of_range=self._out_of_range,
             late_sentences=self.nmea.late_records + self.tsip.late_packets,
             link_events=self._link_events,
             frames=dict(stats.frames),
@@ -159,6 +162,7 @@ class StreamDecoder:
                     record = parse_sentence(payload)
                 except ProtocolError as exc:
                     self._unparsed += 1
+                    self._out_of_range += isinstance(exc, NmeaRangeError)
                     log.debug("%s: NMEA sentence skipped: %s", self.device, exc)
                     continue
                 reports.extend(self.nmea.add(record, self._cycle_key(payload)))

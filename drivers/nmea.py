@@ -25,6 +25,12 @@ Rules, chosen to match gpsd where the two reference parsers differ:
   :class:`NmeaFieldError` and the sentence is rejected as a whole: a half-decoded
   sentence would put wrong values into an epoch. (pynmeagps keeps such sentences with the
   field set to ``""`` for times and positions; see the agreement test's table.)
+* A field of the right form but an impossible value (a latitude over 90 or a longitude over
+  180 degrees, angle minutes of 60 or more, a time of 24 h, a course outside [0, 360), a
+  negative speed) raises :class:`NmeaRangeError`, a :class:`NmeaFieldError`: the sentence
+  is rejected and counted (``StreamDecoder.counters.out_of_range``). gpsd and pynmeagps
+  pass such values on. In a sentence the receiver marks invalid an impossible position is
+  a placeholder (MTK-3301, TN-200 send them before the first fix): it becomes None.
 * Missing trailing fields are treated as empty (both pynmeagps and gpsd accept short
   sentences).
 * DOPs of 99 or more mean "invalid" (receivers send 99.99) and become ``None``, as in gpsd.
@@ -51,6 +57,11 @@ DOP_INVALID = 99.0
 
 class NmeaFieldError(ProtocolError):
     """A field of an NMEA sentence does not have the form its sentence type requires."""
+
+
+class NmeaRangeError(NmeaFieldError):
+    """A field has its form but a value it cannot have (latitude over 90 degrees, minutes
+    of 60 or more, a course of 360 degrees or more, a negative speed)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -245,7 +256,7 @@ def _tod_ms(text: str) -> int | None:
     hhmmss = int(text[:6])
     hours, minutes, seconds = hhmmss // 10_000, hhmmss // 100 % 100, hhmmss % 100
     if hours > 23 or minutes > 59 or seconds > 60:
-        raise NmeaFieldError(f"bad time: {text!r}")
+        raise NmeaRangeError(f"time out of range: {text!r}")
     millis = 0
     if len(text) > 7:
         fraction = text[7:]
@@ -264,7 +275,7 @@ def _ddmmyy(text: str, *, month_first: bool = False) -> tuple[int, int, int] | N
     first, second, year = int(text[0:2]), int(text[2:4]), int(text[4:6])
     month, day = (first, second) if month_first else (second, first)
     if not (1 <= month <= 12 and 1 <= day <= 31):
-        raise NmeaFieldError(f"bad date: {text!r}")
+        raise NmeaRangeError(f"date out of range: {text!r}")
     return (year, month, day)
 
 
@@ -286,23 +297,59 @@ def _angle(value: str, hemisphere: str, negative: str, positive: str) -> float |
         raise NmeaFieldError(f"bad angle: {value!r}") from None
     if whole < 0:
         raise NmeaFieldError(f"bad angle: {value!r}")
+    if whole % 100 + minutes_fraction >= 60.0:
+        raise NmeaRangeError(f"angle minutes of 60 or more: {value!r}")
     # total minutes first, then one multiplication: gpsd's order of operations, so that the
     # 9th decimal printed rounds the same way (gpsd's "fuzzy arithmetic" regression cases)
     degrees = ((whole // 100) * 60 + whole % 100 + minutes_fraction) * (1.0 / 60.0)
+    if degrees > (90.0 if positive == "N" else 180.0):
+        raise NmeaRangeError(f"angle out of range: {value}{hemisphere}")
     return -degrees if hemisphere == negative else degrees
+
+
+def _placed(value: str, hemisphere: str, negative: str, positive: str, valid: bool) -> float | None:
+    """:func:`_angle` for a sentence the receiver marks ``valid`` or not: an impossible angle
+    rejects a valid sentence (:class:`NmeaRangeError`); in one marked invalid it is a
+    receiver's placeholder (MTK-3301's ``8960.0000,N``, TN-200's ``36000.0000,N``) and
+    becomes None, so the sentence's time still counts."""
+    try:
+        return _angle(value, hemisphere, negative, positive)
+    except NmeaRangeError:
+        if valid:
+            raise
+        return None
+
+
+def _course(text: str) -> float | None:
+    """A course over ground, degrees true, in [0, 360]."""
+    value = _float(text)
+    if value is not None and not 0.0 <= value <= 360.0:
+        raise NmeaRangeError(f"course out of range: {text!r}")
+    return value
+
+
+def _speed(text: str, unit_mps: float) -> float | None:
+    """A speed (not negative) in m/s from ``unit_mps`` m/s units."""
+    value = _float(text)
+    if value is None:
+        return None
+    if value < 0.0:
+        raise NmeaRangeError(f"negative speed: {text!r}")
+    return value * unit_mps
 
 
 def _gga(talker: str, f: list[str]) -> NmeaPosition:
     _pad(f, 15)
     quality = _int(f[6])
+    valid = quality is not None and quality > 0
     return NmeaPosition(
         "GGA",
         talker,
         _tod_ms(f[1]),
         None,
-        quality is not None and quality > 0,
-        _angle(f[2], f[3], "S", "N"),
-        _angle(f[4], f[5], "W", "E"),
+        valid,
+        _placed(f[2], f[3], "S", "N", valid),
+        _placed(f[4], f[5], "W", "E", valid),
         _GGA_STATUS.get(quality, FixStatus.UNKNOWN) if quality is not None else FixStatus.UNKNOWN,
         _float(f[9]),
         None,
@@ -320,18 +367,17 @@ def _rmc(talker: str, f: list[str]) -> NmeaPosition:
         status = _FAA_STATUS.get(mode, FixStatus.AUTONOMOUS)
     else:
         status = FixStatus.DGPS if f[2] == "D" else FixStatus.AUTONOMOUS
-    speed_kn = _float(f[7])
     return NmeaPosition(
         "RMC",
         talker,
         _tod_ms(f[1]),
         _ddmmyy(f[9]),
         valid,
-        _angle(f[3], f[4], "S", "N"),
-        _angle(f[5], f[6], "W", "E"),
+        _placed(f[3], f[4], "S", "N", valid),
+        _placed(f[5], f[6], "W", "E", valid),
         status if valid else FixStatus.UNKNOWN,
-        speed_mps=None if speed_kn is None else speed_kn * KNOT_MPS,
-        track_deg=_float(f[8]),
+        speed_mps=_speed(f[7], KNOT_MPS),
+        track_deg=_course(f[8]),
     )
 
 
@@ -346,8 +392,8 @@ def _gll(talker: str, f: list[str]) -> NmeaPosition:
         _tod_ms(f[5]),
         None,
         valid,
-        _angle(f[1], f[2], "S", "N"),
-        _angle(f[3], f[4], "W", "E"),
+        _placed(f[1], f[2], "S", "N", valid),
+        _placed(f[3], f[4], "W", "E", valid),
         status if valid else FixStatus.UNKNOWN,
     )
 
@@ -362,8 +408,8 @@ def _gns(talker: str, f: list[str]) -> NmeaPosition:
         _tod_ms(f[1]),
         None,
         valid,
-        _angle(f[2], f[3], "S", "N"),
-        _angle(f[4], f[5], "W", "E"),
+        _placed(f[2], f[3], "S", "N", valid),
+        _placed(f[4], f[5], "W", "E", valid),
         _FAA_STATUS.get(mode, FixStatus.AUTONOMOUS) if valid else FixStatus.UNKNOWN,
         _float(f[9]),
         None,
@@ -389,14 +435,15 @@ def _ggk(f: list[str]) -> NmeaPosition:
     _pad(f, 13)
     quality = _int(f[8])
     hae_m, msl_m = _trimble_height(f[11])
+    valid = quality is not None and quality > 0
     return NmeaPosition(
         "GGK",
         "P",
         _tod_ms(f[2]),
         _ddmmyy(f[3], month_first=True),
-        quality is not None and quality > 0,
-        _angle(f[4], f[5], "S", "N"),
-        _angle(f[6], f[7], "W", "E"),
+        valid,
+        _placed(f[4], f[5], "S", "N", valid),
+        _placed(f[6], f[7], "W", "E", valid),
         _GGK_STATUS.get(quality, FixStatus.UNKNOWN) if quality is not None else FixStatus.UNKNOWN,
         alt_msl_m=msl_m,
         alt_hae_m=hae_m,
@@ -490,17 +537,12 @@ def _zda(f: list[str]) -> NmeaZda:
 def _vtg(f: list[str]) -> NmeaVtg:
     _pad(f, 10)
     if f[2] != "T" and f[2] != "":  # pre-NMEA-2.3 layout without unit letters
-        speed_kn = _float(f[3])
-        return NmeaVtg(_float(f[1]), None if speed_kn is None else speed_kn * KNOT_MPS, True)
+        return NmeaVtg(_course(f[1]), _speed(f[3], KNOT_MPS), True)
     mode = f[9][:1]
-    speed_kn = _float(f[5])
-    speed: float | None
-    if speed_kn is not None:
-        speed = speed_kn * KNOT_MPS
-    else:
-        speed_kmh = _float(f[7])
-        speed = None if speed_kmh is None else speed_kmh * KMH_MPS
-    return NmeaVtg(_float(f[1]), speed, mode not in ("N", "E"))
+    speed = _speed(f[5], KNOT_MPS)
+    if speed is None:
+        speed = _speed(f[7], KMH_MPS)
+    return NmeaVtg(_course(f[1]), speed, mode not in ("N", "E"))
 
 
 _STANDARD: dict[str, Callable[[str, list[str]], NmeaPosition]] = {

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import pty
 import signal
 import socket
 import subprocess
@@ -514,3 +515,64 @@ def test_a_client_that_stops_reading_is_dropped_after_5_s_of_output(
     assert error, f"not dropped in {elapsed_s:.1f} s: {out}"
     assert 4.5 < elapsed_s < 12.0, elapsed_s
     assert "it stopped reading" in out
+
+
+def _nmea(body: str) -> bytes:
+    checksum = 0
+    for ch in body.encode():
+        checksum ^= ch
+    return f"${body}*{checksum:02X}\r\n".encode()
+
+
+def _session(seconds: int, bad: dict[int, tuple[str, str]]) -> bytes:
+    """GGA + RMC at 52 30' N 13 E, one a second; ``bad`` replaces (lat, lon) at some."""
+    out = b""
+    for k in range(seconds):
+        hhmmss = f"1200{k // 60:02d}"[:4] + f"{k % 60:02d}"
+        lat, lon = bad.get(k, ("5230.0000", "01300.0000"))
+        out += _nmea(f"GPGGA,{hhmmss}.00,{lat},N,{lon},E,1,09,0.9,40.0,M,45.0,M,,")
+        out += _nmea(f"GPRMC,{hhmmss}.00,A,{lat},N,{lon},E,0.0,0.0,211226,,,A")
+    return out
+
+
+BAD_FIELDS = {5: ("5230.0000", "20000.0000"), 8: ("5275.0000", "01300.0000")}
+
+
+def test_impossible_nmea_fields_are_rejected_and_counted(tmp_path: Path) -> None:
+    """Item 9: longitude 200 degrees and 75 minutes never reach a client (not even as the
+    MARKOVGPS raw fix), and ``decode --counters`` counts them."""
+    session = _session(12, BAD_FIELDS)
+    recorded = tmp_path / "bad.nmea"
+    recorded.write_bytes(session)
+    decoded = subprocess.run(
+        [*CLI, "decode", "--counters", str(recorded)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
+    assert "out_of_range=4" in decoded.stderr, decoded.stderr  # GGA and RMC, twice
+    lons = [json.loads(x).get("lon") for x in decoded.stdout.splitlines()]
+    assert lons and all(lon is None or abs(lon - 13.0) < 1e-9 for lon in lons)
+    port = free_port()
+    master, slave = pty.openpty()
+    link = tmp_path / "gps0"
+    link.symlink_to(os.ttyname(slave))
+    try:
+        with daemon(_config(tmp_path, port, f"serial:{link}")) as proc:
+            client = Client(port)
+            time.sleep(1.0)  # the device is open
+            for k in range(0, len(session), 512):
+                os.write(master, session[k : k + 512])
+                time.sleep(0.05)
+            objs = client.until(lambda o: len(_tpvs(o)) >= 8)
+            client.close()
+            _stop(proc)
+    finally:
+        os.close(master)
+        os.close(slave)
+    raw = [(o["rawLat"], o["rawLon"]) for o in objs if o.get("class") == "MARKOVGPS"]
+    tpv = [(o["lat"], o["lon"]) for o in _tpvs(objs)]
+    assert raw and tpv
+    for lat, lon in raw + tpv:
+        assert abs(lat - 52.5) < 0.01 and abs(lon - 13.0) < 0.01, (lat, lon)

@@ -20,9 +20,12 @@ from markovgps.drivers.framing import Framer
 from markovgps.drivers.gpsd_log import read_gpsd_log
 
 # Sentences both parsers see differently on purpose: substring of the sentence -> reason.
-# None in the current logs; the known cases (a malformed time or angle, which pynmeagps keeps
-# as "" and we reject) are shown by test_we_reject_what_pynmeagps_keeps_as_empty.
-DELIBERATE: dict[bytes, str] = {}
+# Other known cases (a malformed time or angle, which pynmeagps keeps as "" and we reject)
+# are shown by test_we_reject_what_pynmeagps_keeps_as_empty.
+DELIBERATE: dict[bytes, str] = {
+    b",8960.0000": "MTK-3301's, TR-737's no-fix placeholder (89 deg 60 min): position None",
+    b",36000.0000,N,72000.0000,E,": "TN-200's no-fix placeholder: position None",
+}
 
 
 def _sentences(root: Path) -> list[tuple[str, bytes, bytes]]:
@@ -195,7 +198,8 @@ def test_every_sentence_agrees_with_pynmeagps(gpsd_testdata: Path) -> None:
             continue
         name = type(ours).__name__
         decoded[name] = decoded.get(name, 0) + 1
-        problems.extend(f"{log}: {raw!r}: {d}" for d in _differences(ours, ref))
+        if deliberate is None:
+            problems.extend(f"{log}: {raw!r}: {d}" for d in _differences(ours, ref))
     print(f"\nsentences compared: {sum(decoded.values())} {decoded}")
     assert not problems, "\n".join(problems[:40])
     assert {"NmeaPosition", "NmeaGsa", "NmeaGsv", "NmeaGst", "NmeaZda", "NmeaVtg"} <= set(decoded)
