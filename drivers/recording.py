@@ -33,7 +33,7 @@ from typing import BinaryIO
 
 from markovgps.core.errors import ProtocolError
 
-from .sources.base import ByteSource, Chunk
+from .sources.base import ByteSource, Chunk, WrappedByteSource
 
 log = logging.getLogger(__name__)
 
@@ -302,7 +302,7 @@ class Recorder:
         self._writer.close()
 
 
-class RecordingTee(ByteSource):
+class RecordingTee(WrappedByteSource):
     """A byte source that records every chunk it delivers (the daemon's optional recorder).
 
     Wraps ``inner`` (typically a reconnecting live source); each chunk ``read`` returns is
@@ -310,20 +310,8 @@ class RecordingTee(ByteSource):
     """
 
     def __init__(self, inner: ByteSource, recorder: Recorder) -> None:
-        self._inner = inner
+        super().__init__(inner)
         self._recorder = recorder
-
-    @property
-    def path(self) -> str:
-        return self._inner.path
-
-    @property
-    def live(self) -> bool:
-        return self._inner.live
-
-    @property
-    def connected(self) -> bool:
-        return self._inner.connected
 
     def open(self) -> None:
         self._inner.open()

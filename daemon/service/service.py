@@ -34,13 +34,10 @@ import time
 from pathlib import Path
 
 from markovgps.core import confidence
-from markovgps.core.adaptive import AdaptiveConfig
 from markovgps.core.errors import ConfigError
 from markovgps.daemon.config import (
     Config,
     Overrides,
-    bank_design,
-    gst_scaler,
     load_daemon_config,
 )
 from markovgps.daemon.service import sdnotify
@@ -48,7 +45,7 @@ from markovgps.daemon.service.listeners import ListenError, open_listeners
 from markovgps.daemon.service.pipeline import Pipeline
 from markovgps.daemon.service.server import GpsdServer
 from markovgps.daemon.service.socket_activation import listen_sockets
-from markovgps.daemon.tracking.fix_filter import FilterSettings, FixFilter
+from markovgps.daemon.tracking.build import filter_from_config
 from markovgps.daemon.tracking.saved_state import read_state_file
 from markovgps.drivers.recording import Recorder, RecordingTee
 from markovgps.drivers.sources import open_source
@@ -60,40 +57,6 @@ STATE_FILE = "filter-state.json"
 TICK_S = 0.25
 #: What a SIGTERM may take at most, end to end (systemd's TimeoutStopSec is far longer).
 STOP_BUDGET_S = 1.6
-
-
-def filter_settings(cfg: Config) -> FilterSettings:
-    """The :class:`FilterSettings` of a configuration."""
-    f, fr = cfg.filter, cfg.frame
-    reference = None
-    if fr.reference.value == "fixed":
-        assert fr.lat_deg is not None and fr.lon_deg is not None
-        reference = (fr.lat_deg, fr.lon_deg, fr.alt_m or 0.0)
-    return FilterSettings(
-        gate_probability=f.gate_probability if f.gate else None,
-        outage_limit_s=f.outage_limit_s,
-        reject_streak_reset=f.reject_streak_reset,
-        rtk_passthrough=f.rtk_passthrough,
-        reset_on_quality_change=f.reset_on_quality_change,
-        reanchor_distance_m=fr.reanchor_distance_m,
-        reference=reference,
-    )
-
-
-def make_filter(cfg: Config) -> FixFilter:
-    """A fresh :class:`FixFilter` for ``cfg`` (self-calibrating when
-    ``filter.error.source = "adaptive"``, seeded with the configured error models)."""
-    scaler = gst_scaler(cfg)
-    if not cfg.measurement.use_gst:
-        scaler.lo = scaler.hi = 1.0
-    err = cfg.filter.error
-    adaptive = None
-    if err.source.value == "adaptive":
-        adaptive = AdaptiveConfig(
-            beta_range_per_s=err.adaptive_beta_range_per_s,
-            sigma_u_range_m=err.adaptive_sigma_u_range_m,
-        )
-    return FixFilter(bank_design(cfg), scaler, filter_settings(cfg), adaptive)
 
 
 def state_directory(cfg: Config) -> Path:
@@ -130,7 +93,7 @@ class Service:
         self.server = GpsdServer(
             max_clients=cfg.listen.max_clients, client_buffer_bytes=cfg.listen.client_queue_bytes
         )
-        self.fix_filter = make_filter(cfg)
+        self.fix_filter = filter_from_config(cfg)
         self.pipeline: Pipeline | None = None
         self._stop = asyncio.Event()
         self._last_save_mono_s = time.monotonic()
@@ -140,8 +103,9 @@ class Service:
         """The (unopened) source of ``cfg`` (default: the running configuration), with its
         recorder; raises UriError or OSError (a recording directory it cannot create)."""
         cfg = cfg or self.cfg
-        setup = [bytes.fromhex(h) for h in cfg.device.setup]
-        source = open_source(cfg.device.uri, setup=setup, on_state=self._on_source_state)
+        source = open_source(
+            cfg.device.parsed_uri, setup=cfg.device.setup_bytes, on_state=self._on_source_state
+        )
         if cfg.recording.enabled and isinstance(source, ByteSource):
             out = Path(cfg.recording.directory) / time.strftime(
                 "markovgps-%Y%m%dT%H%M%SZ.rec", time.gmtime()
@@ -163,13 +127,11 @@ class Service:
 
     def _start_pipeline(self, source: ByteSource | EpochSource | None = None) -> None:
         source = source or self._open_source()
-        truth = getattr(source, "truth", None)
         self.pipeline = Pipeline(
             source,
             self.server,
             self.fix_filter,
             silence_timeout_s=self.cfg.device.silence_timeout_s,
-            truth=truth if callable(truth) else None,
         )
         self.pipeline.start()
 
@@ -240,7 +202,7 @@ class Service:
         )
         source: ByteSource | EpochSource | None = None
         try:
-            fix_filter = make_filter(new)
+            fix_filter = filter_from_config(new)
             if restart_source:
                 source = self._open_source(new)
         except Exception as exc:  # anything: the running configuration must survive it
