@@ -44,7 +44,6 @@ class BadCommand:
 
     message: str
     name: str | None = None
-    incomplete: bool = False  # the line ends inside a JSON argument: its rest may follow
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -88,8 +87,7 @@ def parse_line(line: str) -> list[Command | BadCommand]:
             try:
                 argument, end = decoder.raw_decode(after, 1)
             except json.JSONDecodeError as err:
-                incomplete = err.pos >= len(after.rstrip()) or err.msg.startswith("Unterminated")
-                result.append(BadCommand(f"Invalid {name[1:]}: {err.msg}", name[1:], incomplete))
+                result.append(BadCommand(f"Invalid {name[1:]}: {err.msg}", name[1:]))
                 break
             if not isinstance(argument, dict):
                 message = f"Invalid {name[1:]}: argument is not an object"
@@ -101,13 +99,6 @@ def parse_line(line: str) -> list[Command | BadCommand]:
             result.append(Command(name[1:]))
         rest = after.lstrip("; \t")
     return result
-
-
-def is_incomplete(text: str) -> bool:
-    """True when ``text`` (a request without its line ending) stops inside a command's JSON
-    argument, so that its rest may still come; anything else is a whole request (gpsd treats
-    what one read returns as complete: gps3 sends ``?WATCH={...}`` with no terminator)."""
-    return any(isinstance(c, BadCommand) and c.incomplete for c in parse_line(text))
 
 
 def _nested_deeper(text: str, limit: int) -> bool:
@@ -131,6 +122,21 @@ def _nested_deeper(text: str, limit: int) -> bool:
         elif ch in "]}":
             depth -= 1
     return False
+
+
+def is_complete_request(text: str) -> bool:
+    """True when ``text``, received without a line ending, is a whole request all the same.
+
+    gpsd treats what one read returns as a complete request, and some clients (gps3) send
+    ``?WATCH={...}`` with neither ``;`` nor a newline. We answer such text once it parses
+    to commands that end in ``;`` or a closed JSON object; a request cut in the middle (an
+    open object, a partial name) still waits for the rest.
+    """
+    stripped = text.strip()
+    if not stripped.startswith("?") or stripped[-1] not in ";}":
+        return False
+    commands = parse_line(stripped)
+    return bool(commands) and not any(isinstance(c, BadCommand) for c in commands)
 
 
 _BOOL_MEMBERS = ("enable", "json", "nmea", "scaled", "timing", "split24", "pps", "markovgps")

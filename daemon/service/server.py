@@ -58,8 +58,8 @@ from markovgps.daemon.service.client_requests import (
     WatchPolicy,
     apply_watch,
     device_request_path,
+    is_complete_request,
     is_device_change,
-    is_incomplete,
     parse_line,
 )
 from markovgps.daemon.service.socket_activation import ActivatedSocket, listen_sockets
@@ -311,9 +311,9 @@ class _GpsdClient(_Peer):
 
     def data_received(self, data: bytes) -> None:
         """Requests end at a newline; what is left after the last one is a whole request
-        too, as in gpsd (gps3 sends ``?WATCH={...}`` with no terminator), unless it stops
-        inside a JSON argument, whose rest then may follow. Either way a request is at most
-        ``max_line_bytes``: a longer one drops the client."""
+        too when it parses whole (:func:`.client_requests.is_complete_request`: gps3 sends
+        ``?WATCH={...}`` with no terminator), else its rest may follow. Either way a request
+        is at most ``max_line_bytes``: a longer one drops the client."""
         self._pending += data
         limit = self.server.max_line_bytes
         while self.transport is not None:
@@ -324,18 +324,18 @@ class _GpsdClient(_Peer):
             del self._pending[: end + 1]
             self._handle_line(line.rstrip(b"\r").decode("ascii", errors="replace"))
             self._restart_idle_timer()
-        if self.transport is None or not self._pending:
-            return
-        if len(self._pending) > limit and self._pending.find(b"\n", 0, limit + 1) < 0:
+        if self.transport is not None and 0 < len(self._pending) <= limit:
+            unterminated = self._pending.decode("ascii", errors="replace")
+            if is_complete_request(unterminated):  # gps3: no ";" and no newline
+                self._pending.clear()
+                self._handle_line(unterminated)
+                self._restart_idle_timer()
+        if self.transport is not None and (
+            len(self._pending) > limit and self._pending.find(b"\n", 0, limit + 1) < 0
+        ):
             self.server.counters.dropped_overlong += 1
             log.warning("dropping client %s: request line over %d bytes", self.name, limit)
             self.drop()
-            return
-        rest = self._pending.decode("ascii", errors="replace").rstrip("\r")
-        if self._pending.find(b"\n") < 0 and not is_incomplete(rest):
-            self._pending.clear()
-            self._handle_line(rest)
-            self._restart_idle_timer()
 
     def _handle_line(self, line: str) -> None:
         replies: list[_Report] = []

@@ -30,13 +30,17 @@ class FixUncertainty:
     """The filter's 1-sigma position uncertainty (m) in local east/north/up.
 
     ``cov_en_m2`` is the east-north covariance (m^2); up is treated as uncorrelated.
-    ``sigma_u_m`` is None for a 2-D fix.
+    ``sigma_u_m`` is None for a 2-D fix. ``sigma_vel_enu_mps`` (when the filter estimates
+    velocity) is the 1-sigma of its east, north and up velocity (m/s), ``cov_vel_en_m2ps2``
+    the east-north velocity covariance.
     """
 
     sigma_e_m: float
     sigma_n_m: float
     sigma_u_m: float | None = None
     cov_en_m2: float = 0.0
+    sigma_vel_enu_mps: tuple[float, float, float | None] | None = None
+    cov_vel_en_m2ps2: float = 0.0
 
     def horizontal_principal_variances_m2(self) -> tuple[float, float]:
         """(major, minor) eigenvalues of the east/north covariance, m^2."""
