@@ -3,7 +3,8 @@
 A line is looked at only when it starts with ``?`` (gpsd ignores anything else). It may hold
 several commands, ``?NAME;`` or ``?NAME={json}`` with an optional ``;``, whitespace between.
 Commands are matched case-sensitively in gpsd's order (``?DEVICES`` before ``?DEVICE``).
-Anything unrecognised ends the line with an ``Unrecognized request`` error.
+Anything unrecognised ends the line with an ``Unrecognized request`` error; JSON nested
+deeper than :data:`MAX_NESTING` is an error too, found before it is decoded.
 
 :func:`apply_watch` implements gpsd's defaults for ``?WATCH={...}``: ``enable`` is true when
 missing, ``json``/``nmea``/``raw`` keep their previous values, ``scaled``/``timing``/
@@ -21,6 +22,9 @@ from dataclasses import dataclass
 
 COMMANDS = ("?DEVICES", "?WATCH", "?DEVICE", "?POLL", "?VERSION")
 _ECHO_MAX_CHARS = 80  # how much of an unrecognised request the ERROR repeats
+#: Deepest nesting of arrays and objects in a request's JSON (gpsd's own parser allows far
+#: less than Python's recursion limit; a WATCH needs 1).
+MAX_NESTING = 8
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,6 +80,10 @@ def parse_line(line: str) -> list[Command | BadCommand]:
             result.append(BadCommand(f"Unrecognized request '{rest[:_ECHO_MAX_CHARS]}'"))
             break
         if after.startswith("="):
+            if _nested_deeper(after, MAX_NESTING):
+                message = f"Invalid {name[1:]}: JSON nested deeper than {MAX_NESTING} levels"
+                result.append(BadCommand(message, name[1:]))
+                break
             try:
                 argument, end = decoder.raw_decode(after, 1)
             except json.JSONDecodeError as err:
@@ -91,6 +99,29 @@ def parse_line(line: str) -> list[Command | BadCommand]:
             result.append(Command(name[1:]))
         rest = after.lstrip("; \t")
     return result
+
+
+def _nested_deeper(text: str, limit: int) -> bool:
+    """True when arrays/objects in ``text`` nest deeper than ``limit`` (strings skipped)."""
+    depth = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            if depth > limit:
+                return True
+        elif ch in "]}":
+            depth -= 1
+    return False
 
 
 def is_complete_request(text: str) -> bool:

@@ -153,16 +153,31 @@ class Pipeline:
         self._thread = threading.Thread(target=self._reader, name="markovgps-reader", daemon=True)
         self._thread.start()
 
-    async def stop(self) -> None:
-        """Stop the reader (closing the source unblocks it) and flush what is pending."""
+    async def stop(self, timeout_s: float = 1.0) -> bool:
+        """Stop the reader (closing the source unblocks most reads) and flush what is pending.
+
+        Waits at most ``timeout_s`` for the reader thread; one stuck in a call that closing
+        does not interrupt (a TCP ``connect`` to a host that does not answer) is abandoned:
+        it is a daemon thread and finds the stop flag when the call returns. Returns True
+        when the thread ended in time. Never raises.
+        """
         self._stop.set()
         self._unwatch()
         self._given_back.set()
         with contextlib.suppress(Exception):
             self.source.close()
-        if self._thread is not None:
-            await asyncio.to_thread(self._thread.join, 2.0)
-        self._deliver(self.stream.flush())
+        deadline = time.monotonic() + timeout_s
+        thread = self._thread
+        while thread is not None and thread.is_alive() and time.monotonic() < deadline:
+            await asyncio.sleep(0.02)  # polled: a join in an executor would outlive the loop
+        ended = thread is None or not thread.is_alive()
+        if not ended:
+            log.warning("%s: reader still blocked after %.1f s: abandoned", self.path, timeout_s)
+        try:
+            self._deliver(self.stream.flush())
+        except Exception:
+            log.exception("%s: flushing the decoder at stop", self.path)
+        return ended
 
     @property
     def active(self) -> bool:
@@ -196,7 +211,8 @@ class Pipeline:
             loop.call_soon_threadsafe(self.finished.set)
             return
         loop.call_soon_threadsafe(self.stream.apply_date_hint)
-        loop.call_soon_threadsafe(self._device_changed, True)
+        # a reconnecting source opens with its device absent: listed, but not activated
+        loop.call_soon_threadsafe(self._device_changed, self.source.connected, True)
         while not self._stop.is_set():
             try:
                 if self._hand_over(loop):
@@ -355,11 +371,14 @@ class Pipeline:
         if self.on_epoch is not None:
             self.on_epoch(smoothed)
 
-    def _device_changed(self, active: bool) -> None:
-        if active == self._active:
+    def _device_changed(self, active: bool, first: bool = False) -> None:
+        """The device came or went; ``first``: the state after the first open."""
+        if active == self._active and not first:
             return
+        if first and active == self._active and self.path in self.server.devices:
+            return  # the state callback told it already
         self._active = active
-        if not active:
+        if not active and not first:
             self.counters.source_losses += 1
         self._activated_s = time.time() if active else None
         self._announce(active)

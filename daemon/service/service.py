@@ -41,9 +41,12 @@ from markovgps.daemon.config import (
     load_daemon_config,
 )
 from markovgps.daemon.service import sdnotify
+from markovgps.daemon.service.listeners import ListenError, open_listeners
 from markovgps.daemon.service.pipeline import Pipeline
 from markovgps.daemon.service.server import GpsdServer
+from markovgps.daemon.service.socket_activation import listen_sockets
 from markovgps.daemon.tracking.build import filter_from_config
+from markovgps.daemon.tracking.saved_state import read_state_file
 from markovgps.drivers.recording import Recorder, RecordingTee
 from markovgps.drivers.sources import open_source
 from markovgps.drivers.sources.base import ByteSource, EpochSource
@@ -52,6 +55,8 @@ log = logging.getLogger(__name__)
 
 STATE_FILE = "filter-state.json"
 TICK_S = 0.25
+#: What a SIGTERM may take at most, end to end (systemd's TimeoutStopSec is far longer).
+STOP_BUDGET_S = 1.6
 
 
 def state_directory(cfg: Config) -> Path:
@@ -76,19 +81,6 @@ def save_state(path: Path, state: dict[str, object]) -> None:
         raise
 
 
-def load_state(path: Path) -> dict[str, object] | None:
-    """The saved state, or None when there is none or it is unreadable (logged)."""
-    try:
-        with path.open() as f:
-            state = json.load(f)
-    except FileNotFoundError:
-        return None
-    except (OSError, ValueError) as exc:
-        log.warning("ignoring unreadable filter state %s: %s", path, exc)
-        return None
-    return state if isinstance(state, dict) else None
-
-
 class Service:
     """One daemon: one device, its filter and its listeners (see the module docstring)."""
 
@@ -107,8 +99,10 @@ class Service:
         self._last_save_mono_s = time.monotonic()
 
     # -- building blocks -----------------------------------------------------
-    def _open_source(self) -> ByteSource | EpochSource:
-        cfg = self.cfg
+    def _open_source(self, cfg: Config | None = None) -> ByteSource | EpochSource:
+        """The (unopened) source of ``cfg`` (default: the running configuration), with its
+        recorder; raises UriError or OSError (a recording directory it cannot create)."""
+        cfg = cfg or self.cfg
         source = open_source(
             cfg.device.parsed_uri, setup=cfg.device.setup_bytes, on_state=self._on_source_state
         )
@@ -131,8 +125,8 @@ class Service:
         if self.pipeline is not None:
             self.pipeline.on_source_state(active, path)
 
-    def _start_pipeline(self) -> None:
-        source = self._open_source()
+    def _start_pipeline(self, source: ByteSource | EpochSource | None = None) -> None:
+        source = source or self._open_source()
         self.pipeline = Pipeline(
             source,
             self.server,
@@ -142,12 +136,16 @@ class Service:
         self.pipeline.start()
 
     async def _start_listeners(self) -> list[str]:
-        listen = self.cfg.listen
-        return await self.server.start_listeners(
-            tcp=list(listen.tcp_endpoints),
-            unix=list(listen.unix),
-            nmea_tcp=list(listen.nmea_tcp_endpoints),
-        )
+        """systemd's sockets when it passed any, else the configured listeners (a default
+        one that cannot be created is skipped; a named one raises ListenError)."""
+        activated = listen_sockets()
+        if activated:
+            return await self.server.start_listeners(activated=activated)
+        try:
+            return await open_listeners(self.server, self.cfg.listen)
+        except ListenError:
+            await self.server.close()
+            raise
 
     # -- state -------------------------------------------------------------
     @property
@@ -155,16 +153,19 @@ class Service:
         return state_directory(self.cfg) / STATE_FILE
 
     def _restore_state(self) -> None:
-        state = load_state(self.state_path)
-        if state is None:
+        try:  # only a regular file, opened without blocking
+            state = read_state_file(self.state_path)
+        except FileNotFoundError:
+            return
+        except ValueError as exc:
+            log.warning("filter state %s not used: %s", self.state_path, exc)
             return
         st = self.cfg.state
-        if self.fix_filter.restore(state, max_age_s=st.max_age_s, max_distance_m=st.max_distance_m):
-            log.info(
-                "filter state from %s armed: applied at the first fix if it agrees", self.state_path
-            )
-        else:
-            log.info("filter state in %s is for another model: not restored", self.state_path)
+        origin = f"filter state {self.state_path}"
+        if self.fix_filter.restore(
+            state, max_age_s=st.max_age_s, max_distance_m=st.max_distance_m, origin=origin
+        ):
+            log.info("%s armed: applied at the first fix if it agrees", origin)
 
     def _save_state(self) -> None:
         snap = self.fix_filter.snapshot()
@@ -182,31 +183,62 @@ class Service:
         self._stop.set()
 
     async def reload(self) -> None:
-        """SIGHUP: validate the configuration again; keep the old one if the new one is bad."""
+        """SIGHUP: the configuration is validated and applied as a whole, or not at all.
+
+        Everything the new configuration needs (its filter, its source and recorder when the
+        device or the recording changed) is built before anything is replaced; when any of
+        it fails the running configuration stays, untouched. The log says which happened.
+        Never raises (it runs as a task of its own).
+        """
         try:
             new = load_daemon_config(self.config_path, self.overrides)
         except ConfigError as exc:
             log.error("reload refused, keeping the running configuration:\n%s", exc)
             sdnotify.status("reload refused: configuration invalid (see the log)")
             return
-        old, self.cfg = self.cfg, new
-        logging.getLogger().setLevel(new.log.level.value.upper())
+        old = self.cfg
+        restart_source = self.pipeline is not None and (
+            new.device != old.device or new.recording != old.recording
+        )
+        source: ByteSource | EpochSource | None = None
+        try:
+            fix_filter = filter_from_config(new)
+            if restart_source:
+                source = self._open_source(new)
+        except Exception as exc:  # anything: the running configuration must survive it
+            if source is not None:
+                with contextlib.suppress(Exception):
+                    source.close()
+            log.error(
+                "reload not applied, keeping the running configuration: %s: %s",
+                new.loaded_from,
+                exc,
+            )
+            sdnotify.status("reload not applied (see the log)")
+            return
+        # -- from here on nothing that can fail on the new configuration's account
         snap = self.fix_filter.snapshot()
-        self.fix_filter = filter_from_config(new)
         if snap is not None:
-            self.fix_filter.restore(
+            fix_filter.restore(
                 snap, max_age_s=new.state.max_age_s, max_distance_m=new.state.max_distance_m
             )
+        self.cfg, self.fix_filter = new, fix_filter
+        logging.getLogger().setLevel(new.log.level.value.upper())
         if new.listen != old.listen:
             log.warning("listener changes take effect at the next restart")
         if self.pipeline is not None:
-            if new.device != old.device or new.recording != old.recording:
+            if source is not None:
                 await self.pipeline.stop()
-                self._start_pipeline()
+                self.server.device_removed(self.pipeline.path)
+                self._start_pipeline(source)
             else:
-                self.pipeline.fix_filter = self.fix_filter
+                self.pipeline.fix_filter = fix_filter
                 self.pipeline.silence_timeout_s = new.device.silence_timeout_s
-        log.info("configuration reloaded from %s", new.loaded_from)
+        log.info(
+            "configuration reloaded from %s: applied%s",
+            new.loaded_from,
+            " (device reopened)" if source is not None else "",
+        )
 
     # -- the run -------------------------------------------------------------
     async def run(self) -> int:
@@ -227,14 +259,23 @@ class Service:
         try:
             await self._stop.wait()
         finally:
-            sdnotify.stopping()
-            ticker.cancel()
-            watchdog.cancel()
-            if self.pipeline is not None:
-                await asyncio.wait_for(self.pipeline.stop(), 1.5)
-            self._save_state()
-            await self.server.close()
+            await self._shut_down(ticker, watchdog)
         return 0
+
+    async def _shut_down(self, *tasks: asyncio.Task[None]) -> None:
+        """Stop everything within :data:`STOP_BUDGET_S`, whatever the source is doing: a
+        reader stuck in a blocking call is abandoned, the state is saved and the recording
+        closed (by the source's close) in any case. Never raises."""
+        sdnotify.stopping()
+        for task in tasks:
+            task.cancel()
+        if self.pipeline is not None:
+            await self.pipeline.stop(STOP_BUDGET_S / 2)
+        self._save_state()
+        try:
+            await asyncio.wait_for(self.server.close(), STOP_BUDGET_S / 4)
+        except TimeoutError:
+            log.warning("closing the listeners took over %.1f s", STOP_BUDGET_S / 4)
 
     def _alive(self) -> bool:
         p = self.pipeline

@@ -110,6 +110,12 @@ class SourceBase(abc.ABC):
         return True
 
     @property
+    def connected(self) -> bool:
+        """True while the device is there (after ``open``). A reconnecting source opens even
+        when the device is absent, and says so here."""
+        return True
+
+    @property
     def date_hint(self) -> date | None:
         """The day the session was recorded, when the source knows it (a replayed gpsd log's
         ``# Date:``); None for live receivers, which say the date themselves."""
@@ -201,6 +207,10 @@ class WrappedByteSource(ByteSource):
     @property
     def live(self) -> bool:
         return self._inner.live
+
+    @property
+    def connected(self) -> bool:
+        return self._inner.connected
 
     @property
     def date_hint(self) -> date | None:
