@@ -137,7 +137,7 @@ _POSITIVE_SIGMA = all_of(_POSITIVE, _SIGMA_BOUND)
 _RATE = range_check(
     1e-6, 100.0, why="1/s: correlation times from 10 ms to 11 days; others overflow the filter"
 )
-_DURATION = range_check(1e-2, 1e6, why="s: correlation times and intervals from 10 ms to 11 days")
+_DURATION = all_of(_POSITIVE, range_check(high=1e6, why="s: at most 11 days"))
 #: The [listen] keys that name listeners.
 LISTENER_KEYS = ("tcp", "unix", "nmea_tcp")
 #: Clients at once: each is a file descriptor, and the listen backlog is a C int.
