@@ -12,6 +12,10 @@ reports out. One instance per device; it is incremental and never raises on bad 
   GPS week rollover), as gpsd does for its regression logs; other comments are ignored.
 * DCOL link bytes (ACK/NAK/ENQ) between packets -> :class:`LinkEvent` (for the DCOL
   handshake), counted in :attr:`DecoderCounters.link_events`.
+* An RTKLIB solution stream (a ``.pos`` file, rtkrcv's output: it starts with a ``%``
+  header line) -> :class:`.rtklib_pos.PosDecoder` -> Epoch. It is told apart by its first
+  bytes and then read as a whole by that decoder (its lines are not receiver frames);
+  unreadable lines count as ``unparsed``.
 
 Reports are returned in stream order. ``flush()`` emits what is still pending (end of
 stream, or a receiver that went quiet). ``on_frame``, when set, is called with every frame
@@ -20,6 +24,7 @@ stream, or a receiver that went quiet). ``on_frame``, when set, is called with e
 
 from __future__ import annotations
 
+import gzip
 import logging
 import os
 import struct
@@ -37,6 +42,7 @@ from .framing import Frame, Framer
 from .gpsd_log import parse_date_comment, parse_gpsd_log
 from .nmea import parse_sentence, sentence_address
 from .recording import looks_like_recording, read_recording
+from .rtklib_pos import PosDecoder, looks_like_pos
 from .tsip import TsipDecoder
 
 log = logging.getLogger(__name__)
@@ -83,6 +89,9 @@ class StreamDecoder:
         self._link_events = 0
         self._discards_seen = (-1, -1, -1)
         self._keys: dict[bytes, str] = {}  # sentence address -> cycle key
+        self._pos: PosDecoder | None = None  # set when the stream is an RTKLIB solution
+        self._pos_bytes = 0
+        self._started = False  # the first non-blank bytes have been seen
         # Called with every frame before it is decoded (e.g. to pass NMEA through raw).
         self.on_frame: Callable[[Frame], None] | None = None
 
@@ -90,11 +99,12 @@ class StreamDecoder:
     def counters(self) -> DecoderCounters:
         """A snapshot of the counters."""
         stats = self.framer.stats
+        pos_bad = 0 if self._pos is None else self._pos.bad_lines
         return DecoderCounters(
-            bytes_in=stats.bytes_in,
+            bytes_in=stats.bytes_in + self._pos_bytes,
             bytes_discarded=stats.bytes_discarded,
             bad_checksums=stats.bad_checksums,
-            unparsed=self._unparsed + self.tsip.unparsed,
+            unparsed=self._unparsed + self.tsip.unparsed + pos_bad,
             late_sentences=self.nmea.late_records + self.tsip.late_packets,
             link_events=self._link_events,
             frames=dict(stats.frames),
@@ -108,6 +118,15 @@ class StreamDecoder:
 
     def feed(self, chunk: bytes, rx_time_s: float | None = None) -> list[object]:
         """Reports completed by ``chunk`` (received at ``rx_time_s``, POSIX seconds)."""
+        if not self._started:
+            if not chunk.strip():
+                return []
+            self._started = True
+            if looks_like_pos(chunk):
+                self._pos = PosDecoder(self.device)
+        if self._pos is not None:
+            self._pos_bytes += len(chunk)
+            return list(self._pos.feed(chunk))
         frames = self.framer.feed(chunk, rx_time_s)
         if not frames:
             return []
@@ -120,6 +139,8 @@ class StreamDecoder:
         first; for a timeout (``end_of_stream=False``, the line went quiet) the framer keeps
         its bytes, in case the rest of the frame still arrives.
         """
+        if self._pos is not None:
+            return list(self._pos.flush()) if end_of_stream else []
         reports = self._decode(self.framer.flush()) if end_of_stream else []
         reports.extend(self.nmea.flush())
         reports.extend(self.tsip.flush())
@@ -190,12 +211,28 @@ def read_session_file(
     """The date hint and the (bytes, receive time) chunks of a recorded session file.
 
     One of our recordings (chunks with their receive times), a gpsd ``.log`` (its ``#``
-    header read for ``# Date:``, the body as one chunk) or a plain capture; the chunks go
-    to :meth:`StreamDecoder.feed` as a live source's would.
+    header read for ``# Date:``, the body as one chunk) or a plain capture (an RTKLIB
+    ``.pos`` among them); the chunks go to :meth:`StreamDecoder.feed` as a live source's
+    would. A gzip-compressed file is read as it is (:func:`read_maybe_gzip`).
     """
-    data = Path(path).read_bytes()
+    data = read_maybe_gzip(path)
     if looks_like_recording(data[:32]):
         _, chunks = read_recording(path)
         return None, iter([(chunk.data, chunk.rx_time_s) for chunk in chunks])
     log = parse_gpsd_log(data)
     return log.date_hint, iter([(log.body, None)])
+
+
+GZIP_MAGIC = b"\x1f\x8b"
+
+
+def read_maybe_gzip(path: str | os.PathLike[str]) -> bytes:
+    """The bytes of ``path``, decompressed when it is gzip (told by its magic bytes, not
+    its name). Raises OSError (gzip.BadGzipFile, EOFError as OSError) when it cannot be."""
+    data = Path(path).read_bytes()
+    if not data.startswith(GZIP_MAGIC):
+        return data
+    try:
+        return gzip.decompress(data)
+    except EOFError as err:
+        raise OSError(f"{path}: truncated gzip file") from err

@@ -132,3 +132,20 @@ def gpsd_testdata() -> Path:
     root = _testdata_root()
     require(root.is_dir(), f"gpsd test data not found at {root}")
     return root
+
+
+def real_testdata_root() -> Path:
+    """The folder of real receivers' recordings (``real/`` beside ``gpsd/``)."""
+    override = os.environ.get("MARKOVGPS_TESTDATA")
+    if override:
+        base = Path(override)
+        return base / "real" if (base / "real").is_dir() else base.parent / "real"
+    return REPO_ROOT.parent / "shared" / "testdata" / "real"
+
+
+@pytest.fixture(scope="session")
+def real_testdata() -> Path:
+    """The folder of ../shared/testdata/real (see its README): one folder per recording."""
+    root = real_testdata_root()
+    require(root.is_dir(), f"real receivers' test data not found at {root}")
+    return root

@@ -14,6 +14,9 @@ Three kinds of file, told apart by their first bytes:
   dropped) and paces one piece per SECONDS, as gpsfake does;
 * **plain captures** (anything else): like a gpsd log without a header.
 
+A gzip-compressed file (told by its first two bytes) is replayed as its content. An RTKLIB
+solution file (``.pos``) is a plain capture whose lines the stream decoder recognises.
+
 Receive times of files without them are synthetic: the ``# Date:`` day at 00:00 UTC (or 0.0)
 plus the bytes delivered so far divided by ``rate_bytes_per_s``. With ``loop`` > 1 (or
 forever) every pass continues the receive-time clock (recordings: plus one second between
@@ -24,12 +27,13 @@ passes), so times never run backwards. After the last pass ``read`` raises
 from __future__ import annotations
 
 import datetime as dt
+import gzip
 import logging
 import math
 import re
 from collections.abc import Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, cast
 
 from markovgps.core.errors import DeviceError, EndOfSourceError, ProtocolError
 
@@ -93,9 +97,9 @@ class ReplaySource(ByteSource):
     def open(self) -> None:
         path = Path(self._settings.path)
         try:
-            with path.open("rb") as f:
+            with _open_maybe_gzip(path) as f:
                 head = f.read(_HEADER_SCAN_BYTES)
-        except OSError as err:
+        except (OSError, EOFError) as err:
             raise DeviceError(f"replay {path}: {err}") from err
         if looks_like_recording(head):
             self.kind = "recording"
@@ -191,7 +195,7 @@ class ReplaySource(ByteSource):
         if self._file is not None:
             self._file.close()
         try:
-            self._file = open(self._settings.path, "rb")  # noqa: SIM115 -- closed by close()
+            self._file = _open_maybe_gzip(Path(self._settings.path))
         except OSError as err:
             raise DeviceError(f"replay {self._settings.path}: {err}") from err
         return self._file
@@ -212,6 +216,16 @@ class ReplaySource(ByteSource):
         for piece in _line_pieces(f, self._settings.chunk_bytes):
             sent += len(piece)
             yield Chunk(piece, start_s + sent / rate), len(piece) / rate
+
+
+def _open_maybe_gzip(path: Path) -> BinaryIO:
+    """``path`` opened for reading; a gzip file (by its magic bytes) as its content."""
+    f = path.open("rb")
+    if f.read(2) == b"\x1f\x8b":
+        f.close()
+        return cast(BinaryIO, gzip.open(path, "rb"))
+    f.seek(0)
+    return f
 
 
 def _parse_log_header(head: bytes) -> tuple[dict[str, str], int]:
@@ -257,7 +271,11 @@ def _line_pieces(f: BinaryIO, chunk_bytes: int) -> Iterator[bytes]:
     """The stream cut after each LF, and at least every ``chunk_bytes`` bytes."""
     buf = b""
     while True:
-        block = f.read(_BLOCK_BYTES)
+        try:
+            block = f.read(_BLOCK_BYTES)
+        except (EOFError, OSError) as err:  # a torn gzip file: replay up to the tear
+            log.warning("%s: %s; replayed up to there", getattr(f, "name", "replay"), err)
+            block = b""
         buf += block
         pos = 0
         while True:
