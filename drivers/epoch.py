@@ -105,6 +105,16 @@ class Epoch:
     protocol: str = ""  # "nmea", "tsip", "tsip1", "dcol", "gsof", "gpsd", "sim"
 
     @property
+    def ellipsoidal_height_m(self) -> float | None:
+        """Height above the WGS84 ellipsoid: the receiver's, else its MSL height plus its geoid
+        separation; None when it gave neither (an MSL height alone is not an ellipsoidal one)."""
+        if self.alt_hae_m is not None:
+            return self.alt_hae_m
+        if self.alt_msl_m is not None and self.geoid_sep_m is not None:
+            return self.alt_msl_m + self.geoid_sep_m
+        return None
+
+    @property
     def has_position(self) -> bool:
         """True when the epoch carries a horizontal position and a 2D/3D fix."""
         return self.mode >= FixMode.FIX_2D and self.lat_deg is not None and self.lon_deg is not None
