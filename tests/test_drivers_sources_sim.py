@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import pytest
 from conftest import StepClock
 
 from markovgps.drivers.decoder import StreamDecoder
@@ -69,3 +70,33 @@ def test_sim_moves_when_driving() -> None:
     last = src.truth(epochs[-1].time_s or 0.0)
     assert first is not None and last is not None
     assert abs(last[0] - first[0]) + abs(last[1] - first[1]) > 1e-4  # moved > ~10 m
+
+
+def test_city_drive_is_the_core_simulation_in_nmea() -> None:
+    """sim:?motion=city is core.simulation's realistic drive: the decoded fixes are the
+    simulated ones (to the NMEA resolution), outages are epochs without a fix, and the
+    source's truth is the simulated antenna."""
+    from markovgps.core.frames import LocalFrame
+    from markovgps.core.simulation import simulate_city_drive
+
+    n = 1200
+    epochs, src = _epochs("sim:?seed=7&motion=city&speed=inf", n)
+    block = simulate_city_drive(7, n)
+    frame = LocalFrame(*SIM_SITE)
+    assert [e.has_position for e in epochs[:n]] == list(block.fix)
+    assert (~block.fix).any()
+    for k in range(0, n, 7):
+        e = epochs[k]
+        truth = src.truth(e.time_s or 0.0)
+        assert truth is not None
+        assert frame.enu_of(*truth) == pytest.approx(tuple(block.true_pos_m[k]), abs=1e-6)
+        if not block.fix[k]:
+            assert e.mode <= FixMode.NO_FIX
+            continue
+        assert e.lat_deg is not None and e.lon_deg is not None and e.alt_hae_m is None
+        height = e.ellipsoidal_height_m
+        assert height is not None
+        east, north, up = frame.enu_of(e.lat_deg, e.lon_deg, height)
+        assert (east, north) == pytest.approx(tuple(block.pos_m[k, :2]), abs=1e-3)
+        assert up == pytest.approx(block.pos_m[k, 2], abs=1e-3)
+        assert e.speed_mps == pytest.approx(math.hypot(*block.vel_mps[k, :2]), abs=1e-3)

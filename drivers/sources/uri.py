@@ -96,7 +96,7 @@ from markovgps.core.errors import UriError
 
 SCHEMES = ("serial", "usb", "tcp", "gpsd", "replay", "sim")
 PARITIES = ("N", "E", "O", "M", "S")
-SIM_MOTIONS = ("static", "walk", "drive")
+SIM_MOTIONS = ("static", "walk", "drive", "city", "stop-and-go")
 TRIMBLE_USB_VENDOR_ID = 0x099E
 GPSD_DEFAULT_PORT = 2947
 
