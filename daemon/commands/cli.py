@@ -32,6 +32,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "markovgps.daemon.commands.replay.command",
         "filter (and smooth) a recorded session offline",
     ),
+    "evaluate": (
+        "markovgps.daemon.commands.evaluate.command",
+        "score a session's raw, filtered and smoothed fixes against a truth",
+    ),
     "check-config": (
         "markovgps.daemon.commands.check_config",
         "validate and print a configuration",

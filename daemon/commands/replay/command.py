@@ -34,6 +34,7 @@ from markovgps.daemon.config import (
     add_config_file_argument,
     load_daemon_config,
 )
+from markovgps.daemon.tracking.window import add_window_arguments, window_of
 from markovgps.drivers.sources.uri import DeviceUri, ReplaySettings, SimSettings, parse
 
 if TYPE_CHECKING:
@@ -65,6 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="stop after N epochs (needed for sources that never end, e.g. sim:)",
     )
+    add_window_arguments(parser)
 
 
 def session_uri(session: str) -> DeviceUri:
@@ -148,7 +150,11 @@ def run(args: argparse.Namespace) -> int:
         source = open_source(uri)
         fix_filter = make_filter(cfg)
         replay = SessionReplay(
-            source, fix_filter, max_epochs=args.max_epochs, record_steps=args.smooth
+            source,
+            fix_filter,
+            max_epochs=args.max_epochs,
+            record_steps=args.smooth,
+            window=window_of(args),
         )
         replay.open()
     except MarkovGpsError as exc:

@@ -26,6 +26,7 @@ from markovgps.core.errors import EndOfSourceError
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import StepReport
 from markovgps.daemon.tracking.fix_filter import FixFilter, SmoothedFix, _height_m
+from markovgps.daemon.tracking.window import TimeWindow, WindowCut
 from markovgps.drivers.decoder import DecoderCounters, StreamDecoder
 from markovgps.drivers.epoch import Epoch
 from markovgps.drivers.sources.base import ByteSource, Chunk, EpochSource
@@ -130,6 +131,7 @@ class SessionReplay:
         *,
         max_epochs: int | None = None,
         record_steps: bool = False,
+        window: TimeWindow | None = None,
     ) -> None:
         self.source = source
         self.fix_filter = fix_filter
@@ -145,6 +147,8 @@ class SessionReplay:
         truth = getattr(source, "truth", None)
         self.truth: Truth | None = truth if callable(truth) else None
         self._resets = 0
+        #: epochs outside ``window`` are not filtered (the filter starts at its start)
+        self.window = WindowCut(window or TimeWindow())
         if record_steps:
             _StepTap(fix_filter, self._on_step)
 
@@ -180,11 +184,15 @@ class SessionReplay:
             self.source.close()
 
     def _full(self) -> bool:
+        if self.window.after:  # past the window's end: nothing more to filter
+            return True
         return self.max_epochs is not None and self.epochs >= self.max_epochs
 
     def _rows_of(self, reports: list[object]) -> Iterator[ReplayRow]:
         for report in reports:
             if isinstance(report, Epoch) and not self._full():
+                if not self.window.keeps(report.time_s):
+                    continue
                 self.epochs += 1
                 steps_before = len(self.steps)
                 fix = self.fix_filter.process(report)

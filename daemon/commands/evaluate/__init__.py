@@ -1,0 +1,1 @@
+"""``markovgps evaluate``: a session's raw, filtered and smoothed fixes scored against a truth."""
