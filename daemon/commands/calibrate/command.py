@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
 from markovgps.core.errors import MarkovGpsError, ProtocolError
+from markovgps.daemon.tracking.window import WindowCut, add_window_arguments, window_of
 
 if TYPE_CHECKING:  # the computation (scipy) is imported by run(), not by `markovgps --help`
     from markovgps.core.calibration import AxisCalibration, SessionCalibration
@@ -93,6 +94,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="for a device URI: stop reading after this long (default: until the source ends "
         "or Ctrl-C)",
     )
+    add_window_arguments(parser)
 
 
 def _read_csv(path: Path) -> list[Fix]:
@@ -332,6 +334,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         progress.show(f"reading {args.session}")
         fixes = load_fixes(args.session, args.duration_s)
+        cut = WindowCut(window_of(args))
+        fixes = [f for f in fixes if cut.keeps(f[0])]
         if not fixes:
             raise ProtocolError(f"{args.session}: no fixes with a time and a position")
         times, lats, lons, alts = zip(*fixes, strict=True)
