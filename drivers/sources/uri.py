@@ -78,7 +78,7 @@ chunk        largest chunk delivered at once, bytes                          256
 option       meaning                                default
 ===========  =====================================  =======
 seed         random seed (integer)                  1
-motion       one of static, walk, drive             static
+motion       static walk drive city stop-and-go     static
 speed        pace: real time times this; ``inf`` =  1
              as fast as the reader takes epochs
 ===========  =====================================  =======
