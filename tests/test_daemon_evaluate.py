@@ -23,7 +23,7 @@ def test_nagoya_raw_scores_equal_a_direct_computation(real_testdata: Path) -> No
 
     from markovgps.core.evaluation import enu_series
     from markovgps.core.frames import LocalFrame
-    from markovgps.drivers.truth import decode_session_file, epoch_positions
+    from markovgps.daemon.tracking.truth import decode_session_file, epoch_positions
 
     rover, ref = (
         real_testdata / NAGOYA / "rover_1Hz_spp.pos",

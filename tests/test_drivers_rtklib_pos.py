@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from markovgps.core.frames import LocalFrame, geodetic_to_ecef_scalar
-from markovgps.drivers.decoder import StreamDecoder, read_session_file
+from markovgps.drivers.compressed import read_maybe_gzip
+from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
 from markovgps.drivers.nmea_out import gga_sentence, rmc_sentence
 from markovgps.drivers.rtklib_pos import PosDecoder, looks_like_pos
@@ -19,12 +20,8 @@ GPS_UTC_2023_S = 18  # GPS - UTC since 2017-01-01
 
 
 def _epochs(path: Path) -> tuple[list[Epoch], StreamDecoder]:
-    hint, chunks = read_session_file(path)
-    decoder = StreamDecoder(str(path), hint)
-    reports: list[object] = []
-    for data, rx in chunks:
-        reports.extend(decoder.feed(data, rx))
-    reports.extend(decoder.flush())
+    decoder = StreamDecoder(str(path))
+    reports = decoder.feed(read_maybe_gzip(path)) + decoder.flush()
     return [r for r in reports if isinstance(r, Epoch)], decoder
 
 

@@ -94,7 +94,7 @@ def test_city_drive_is_the_core_simulation_in_nmea() -> None:
             assert e.mode <= FixMode.NO_FIX
             continue
         assert e.lat_deg is not None and e.lon_deg is not None and e.alt_hae_m is None
-        height = e.ellipsoidal_height_m
+        height = e.heights_m()[0]
         assert height is not None
         east, north, up = frame.enu_of(e.lat_deg, e.lon_deg, height)
         assert (east, north) == pytest.approx(tuple(block.pos_m[k, :2]), abs=1e-3)

@@ -50,7 +50,7 @@ from markovgps.core.simulation import (
 
 from ..nmea_out import gga_sentence, gst_sentence, rmc_sentence
 from .base import ByteSource, Chunk, Clock, MonotonicClock
-from .uri import DeviceUri, SimSettings
+from .uri import SimSettings
 
 #: The simulated site (lat_deg, lon_deg, height above the ellipsoid m) and its geoid separation.
 SIM_SITE = (48.148600, 11.567900, 520.0)
@@ -132,6 +132,10 @@ class SimSource(ByteSource):
     def close(self) -> None:
         self._sim = None
         self._clock.interrupt()
+
+    @property
+    def has_truth(self) -> bool:
+        return True
 
     def truth(self, time_s: float) -> tuple[float, float, float] | None:
         """True (lat_deg, lon_deg, height above the ellipsoid m) of a recent epoch, or None."""
@@ -245,9 +249,3 @@ class SimSource(ByteSource):
             (float(z[k, 0]), float(z[k, 2]), float(z[k, 4])),
             (float(z[k, 1]), float(z[k, 3])),
         )
-
-
-def open_sim_source(uri: DeviceUri) -> SimSource:
-    """The factory :mod:`markovgps.drivers.sources` calls for ``sim:`` URIs."""
-    assert isinstance(uri.settings, SimSettings)
-    return SimSource(uri.settings)

@@ -1,7 +1,7 @@
 """``markovgps evaluate SESSION --truth TRUTH``: how good the served fixes are, and their sigmas.
 
 SESSION is a file or a device URI, as for ``replay``; TRUTH one of the forms of
-:mod:`markovgps.drivers.truth` (a ``.pos``, a GGA log, a CSV, ``fix:LAT,LON,HAE``,
+:mod:`markovgps.daemon.tracking.truth` (a ``.pos``, a GGA log, a CSV, ``fix:LAT,LON,HAE``,
 ``ecef:X,Y,Z``, ``mean``, ``mean:FILE``); a simulator (``sim:``) needs none. The session goes
 through the daemon's own filter (``--config``) and the RTS smoother; raw, filtered, smoothed
 and the running mean of the raw fixes are scored side by side (:mod:`.report`): RMS per

@@ -2,7 +2,7 @@
 
 :func:`evaluate_rows` takes the replay's rows (:class:`~markovgps.daemon.commands.replay.
 session.ReplayRow`: the receiver's fix, the served fix and its sigmas, the RTS-smoothed fix
-and its sigmas) and a :class:`~markovgps.drivers.truth.Truth` (or the rows' own ``true_*``
+and its sigmas) and a :class:`~markovgps.daemon.tracking.truth.Truth` (or the rows' own ``true_*``
 from a simulator), matches them by UTC time to the tenth of a second and scores with
 :mod:`markovgps.core.evaluation`, in one local east/north/up frame at the first matched true
 position. Heights are ellipsoidal (a receiver that gives MSL without a geoid separation is
@@ -39,7 +39,7 @@ from markovgps.core.evaluation import (
 )
 from markovgps.core.frames import LocalFrame
 from markovgps.daemon.commands.replay.session import ReplayRow
-from markovgps.drivers.truth import Truth, TruthError
+from markovgps.daemon.tracking.truth import Truth, TruthError
 
 FloatArray = NDArray[np.float64]
 SERIES = ("raw", "filtered", "smoothed", "baseline")

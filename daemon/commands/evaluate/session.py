@@ -4,7 +4,7 @@
 the session (a file or a device URI) through :class:`~markovgps.daemon.commands.replay.
 session.SessionReplay` (the daemon's own decoder and filter, the epochs of the time window
 only), the RTS smoother over the filter's own steps, then the truth read
-(:func:`markovgps.drivers.truth.load_truth`; ``None`` for a simulator's own) and every
+(:func:`markovgps.daemon.tracking.truth.load_truth`; ``None`` for a simulator's own) and every
 series scored (:func:`.report.evaluate_rows`).
 """
 
@@ -20,8 +20,8 @@ from markovgps.daemon.commands.replay.session import ReplayRow, SessionReplay
 from markovgps.daemon.commands.replay.smoother import smooth_rows
 from markovgps.daemon.config import Config
 from markovgps.daemon.tracking.fix_filter import FilterCounters
-from markovgps.daemon.tracking.window import TimeWindow
-from markovgps.drivers.truth import Truth, TruthError, load_truth
+from markovgps.daemon.tracking.truth import Truth, TruthError, load_truth
+from markovgps.daemon.tracking.window import TimeWindow, WindowCut
 
 from .report import Evaluation, evaluate_rows, raw_positions
 
@@ -54,19 +54,20 @@ def evaluate_session(
     MarkovGpsError (a subclass naming the problem) for a session or truth that cannot be
     read and for a source that never ends without ``max_epochs``.
     """
-    from markovgps.daemon.commands.replay.command import never_ends, session_uri
-    from markovgps.daemon.service.service import make_filter
+    from markovgps.daemon.tracking.build import filter_from_config
+    from markovgps.daemon.tracking.session import never_ends, session_uri
     from markovgps.drivers.sources import open_source
 
     uri = session_uri(session)
     if max_epochs is None and never_ends(uri):
         raise MarkovGpsError(f"{uri}: this source never ends; give --max-epochs")
     source = open_source(uri)
-    fix_filter = make_filter(cfg)
+    fix_filter = filter_from_config(cfg)
+    keep = None if window is None or not window.bounded else WindowCut(window).keeps
     replay = SessionReplay(
-        source, fix_filter, max_epochs=max_epochs, record_steps=smooth, window=window
+        source, fix_filter, max_epochs=max_epochs, record_steps=smooth, keep=keep
     )
-    if truth_spec is None and not callable(getattr(source, "truth", None)):
+    if truth_spec is None and not source.has_truth:
         raise TruthError(f"{uri}: give --truth (this source does not know its true position)")
     replay.open()
     rows = list(replay.rows())

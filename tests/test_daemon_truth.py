@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from markovgps.core.frames import LocalFrame, geodetic_to_ecef_scalar
+from markovgps.daemon.tracking.truth import Truth, TruthError, load_truth, mean_point
 from markovgps.drivers.nmea_out import gga_sentence, rmc_sentence
-from markovgps.drivers.truth import Truth, TruthError, load_truth, mean_point
 
 SPAN = "f9k-span-drive/MTV.Local1.SPAN.20200206-181434.gga"
 F9K_START_S = calendar.timegm((2020, 2, 7, 2, 14, 17))  # the F9K log's first RMC

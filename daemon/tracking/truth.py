@@ -2,9 +2,9 @@
 
 :func:`load_truth` reads what ``markovgps evaluate --truth`` names:
 
-* an **RTKLIB solution file** (``.pos``) or any **session the stream decoder reads** whose
-  epochs carry their own dates: through :class:`~markovgps.drivers.decoder.StreamDecoder`,
-  times in UTC as it gives them (GPST converted there);
+* an **RTKLIB solution file** (``.pos``) or any **session file** whose epochs carry their
+  own dates: read as a session (:mod:`.session`) through :class:`~.stream.FixStream` without
+  a filter, times in UTC as the decoder gives them (GPST converted there);
 * an **NMEA file of GGA sentences** (a reference receiver's log, e.g. NovAtel SPAN's): GGA has
   no date, so each time of day is dated from the session's start (the day that puts the
   first sentence nearest to it, then a day more at each midnight rollover); heights are MSL
@@ -41,11 +41,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from markovgps.core.errors import MarkovGpsError
 from markovgps.core.frames import ecef_to_geodetic, geodetic_to_ecef
+from markovgps.drivers.compressed import read_maybe_gzip
+from markovgps.drivers.decoder import DecoderCounters
+from markovgps.drivers.epoch import Epoch, FixMode
+from markovgps.drivers.framing import Framer
+from markovgps.drivers.nmea import NmeaPosition, parse_sentence
 
-from .decoder import StreamDecoder, read_maybe_gzip, read_session_file
-from .epoch import Epoch, FixMode
-from .framing import Framer
-from .nmea import NmeaPosition, parse_sentence
+from .fix import SmoothedFix
 
 log = logging.getLogger(__name__)
 
@@ -118,7 +120,7 @@ def mean_point(positions: ArrayLike, description: str) -> Truth:
 def epoch_positions(epochs: list[Epoch]) -> tuple[FloatArray, FloatArray]:
     """Times (N,) and lat/lon/ellipsoidal height (N, 3) of the epochs with a dated 3-D fix."""
     rows = [
-        (e.time_s, e.lat_deg, e.lon_deg, e.ellipsoidal_height_m)
+        (e.time_s, e.lat_deg, e.lon_deg, e.heights_m()[0])
         for e in epochs
         if e.has_position and e.mode >= FixMode.FIX_3D and e.time_s is not None
     ]
@@ -127,18 +129,19 @@ def epoch_positions(epochs: list[Epoch]) -> tuple[FloatArray, FloatArray]:
     return a[:, 0], a[:, 1:]
 
 
-def decode_session_file(path: str | os.PathLike[str]) -> tuple[list[Epoch], StreamDecoder]:
-    """All epochs of a session file, through the stream decoder, and the decoder (counters)."""
+def decode_session_file(path: str | os.PathLike[str]) -> tuple[list[Epoch], DecoderCounters]:
+    """All epochs of a session file (through the tracking layer, no filter) and the
+    decoder's counters; TruthError when the file cannot be read."""
+    from .session import open_session
+    from .stream import FixStream
+
+    stream = FixStream(open_session(str(path)))
     try:
-        hint, chunks = read_session_file(path)
-    except OSError as err:
-        raise TruthError(f"{path}: {err.strerror or err}") from err
-    decoder = StreamDecoder(str(path), hint)
-    reports: list[object] = []
-    for data, rx_time_s in chunks:
-        reports.extend(decoder.feed(data, rx_time_s))
-    reports.extend(decoder.flush())
-    return [r for r in reports if isinstance(r, Epoch)], decoder
+        stream.open()
+        epochs = [out.raw for out in stream.run() if isinstance(out, SmoothedFix)]
+    except MarkovGpsError as err:
+        raise TruthError(f"{path}: {err}") from err
+    return epochs, stream.decoder_counters
 
 
 def load_truth(
@@ -173,12 +176,12 @@ def load_truth(
     path = _existing(spec)
     if _looks_like_csv(path):
         return _csv_truth(path)
-    epochs, decoder = decode_session_file(path)
+    epochs, counters = decode_session_file(path)
     times, positions = epoch_positions(epochs)
     if times.size == 0:  # no dated fix: GGA sentences (a reference receiver's), or nothing
         return _gga_truth(path, session_start_s)
     order = np.argsort(times, kind="stable")
-    c = decoder.counters
+    c = counters
     return Truth(
         f"{path} ({times.size} epochs)",
         times[order],
