@@ -1,4 +1,4 @@
-"""Truth readers (drivers/truth.py): each form of --truth, on the real files and on small ones."""
+"""Truth readers (daemon/tracking/truth.py): each form of --truth, on the real files and on small ones."""
 
 from __future__ import annotations
 
