@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import calendar
 import math
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from markovgps.core.errors import ConfigError
@@ -84,3 +86,32 @@ def test_arguments() -> None:
     assert window.describe() == "[06:00, 2019-01-10T12:00Z)"
     with pytest.raises(argparse.ArgumentError):
         parser.parse_args(["--start", "noon"])
+
+
+def test_calibrate_and_replay_take_the_window(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """calibrate --end and replay --start cut one session into parts that share no epoch."""
+    import json
+
+    from markovgps.daemon.commands.cli import main
+    from markovgps.drivers.nmea_out import gga_sentence, rmc_sentence
+
+    t0 = DAY0 + 5 * 3600.0  # 05:00
+    rng = np.random.default_rng(4)
+    text = b""
+    err = np.zeros(3)  # a correlated error (AR(1), 200 s) of about 1 m, plus white noise
+    for k in range(3600):  # 05:00-06:00 at 1 Hz
+        err = 0.995 * err + rng.normal(0.0, 0.1, 3)
+        lat = 45.0 + (err[0] + rng.normal(0.0, 0.1)) * 1e-5
+        lon = 7.0 + (err[1] + rng.normal(0.0, 0.1)) * 1e-5
+        common = {"time_s": t0 + k, "lat_deg": lat, "lon_deg": lon}
+        height = 300.0 + err[2] + rng.normal(0.0, 0.1)
+        text += gga_sentence(**common, quality=1, alt_msl_m=height, geoid_sep_m=48.0)
+        text += rmc_sentence(**common, valid=True, speed_mps=0.0, track_deg=0.0)
+    path = tmp_path / "static.nmea"
+    path.write_bytes(text)
+    assert main(["calibrate", str(path), "--json", "--end", "05:40"]) == 0
+    assert json.loads(capsys.readouterr().out)["epochs"] == 2400
+    assert main(["replay", str(path), "--start", "05:40"]) == 0
+    assert "epochs: 1200" in capsys.readouterr().out
