@@ -1,4 +1,4 @@
-"""Truth readers (daemon/tracking/truth.py): each form of --truth, on the real files and on small ones."""
+"""Truth readers (daemon/tracking/truth.py): each form of --truth, on real and small files."""
 
 from __future__ import annotations
 
