@@ -18,7 +18,9 @@ For the filter's smoothed fix the caller passes a :class:`FixUncertainty` (1-sig
 the east/north covariance). Then, all at 95 % confidence: ``epx = 1.96 sigma_e``,
 ``epy = 1.96 sigma_n``, ``epv = 1.96 sigma_u``, ``eph`` is the radius of the circle that holds
 95 % of the horizontal bivariate normal and ``sep`` the radius of the 95 % sphere
-(:mod:`markovgps.core.confidence`; up is taken as uncorrelated with east/north).
+(:mod:`markovgps.core.confidence`; up is taken as uncorrelated with east/north). With the
+filter's velocity covariance, ``eps`` is the radius of the 95 % circle of the horizontal
+velocity error (which bounds the speed error) and ``epc = 1.96 sigma_vu``.
 :func:`gst_from_uncertainty` gives the same covariance as a GST object (1-sigma values).
 
 The MARKOVGPS extension class
@@ -66,7 +68,8 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from typing import cast
 
-from markovgps.core.confidence import circle_radius_m, sphere_radius_m
+from markovgps.core.confidence import circle_radius_m, principal_variances_en, sphere_radius_m
+from markovgps.core.dop import geometry_dops
 from markovgps.daemon.tracking.fix import FilterReport, FixUncertainty
 from markovgps.drivers.epoch import Dops, Epoch, FixMode, FixStatus, ReceiverSigmas, track_deg
 from markovgps.drivers.sky import Satellite, Sky
@@ -323,6 +326,7 @@ def tpv_object(
     status: FixStatus | None = None,
     leap_s: int | None = None,
     ept_s: float | None = None,
+    magvar_deg: float | None = None,
 ) -> dict[str, object]:
     """A gpsd TPV for ``epoch``.
 
@@ -342,6 +346,9 @@ def tpv_object(
         GPS-UTC leap seconds when known to be valid.
     ept_s
         Time error estimate (s); gpsd's 0.005 s when ``None`` and a time is present.
+    magvar_deg
+        Magnetic variation (deg, + east) for a receiver that gave none (gpsd's model,
+        :mod:`.magnetic`); the receiver's own ``epoch.magvar_deg`` goes first.
     """
     mode = int(epoch.mode)
     fix_status = int(epoch.status if status is None else status)
@@ -379,7 +386,9 @@ def tpv_object(
         alt=alt_msl if alt_msl is not None else alt_hae,
     )
     tpv.update(_error_members(epoch, uncertainty, fix_status, is_3d))
-    tpv.update(track=track, speed=speed)
+    magvar = epoch.magvar_deg if epoch.magvar_deg is not None else magvar_deg
+    magtrack = None if magvar is None or track is None else (track + magvar) % 360.0  # as gpsd
+    tpv.update(track=track, magtrack=magtrack, magvar=magvar, speed=speed)
     if is_3d:
         tpv["climb"] = climb
         if vel is not None:
@@ -402,6 +411,12 @@ def _error_members(
             "eph": circle_radius_m(var_major, var_minor),
             "sep": None if sigma_u is None else sphere_radius_m((var_major, var_minor, sigma_u**2)),
         }
+        vel = uncertainty.sigma_vel_enu_mps
+        if vel is not None:
+            major, minor = principal_variances_en(vel[0] ** 2, vel[1] ** 2,
+                                                  uncertainty.cov_vel_en_m2ps2)  # fmt: skip
+            members["eps"] = circle_radius_m(major, minor)
+            members["epc"] = Z95_1D * vel[2] if is_3d and vel[2] is not None else None
         return members
     dops = epoch.dops or Dops()
     _, uere_v, uere_p = _UERE_DGPS if fix_status == FixStatus.DGPS else _UERE_AUTONOMOUS
@@ -443,6 +458,30 @@ def gst_object(
     if all(_is_absent(gst[k]) for k in _GST_ORDER[3:10]):
         return None
     return gst
+
+
+def uncertainty_from_sigmas(sigmas: ReceiverSigmas) -> FixUncertainty | None:
+    """The receiver's GST as a :class:`FixUncertainty`: east = ``lon``, north = ``lat``,
+    up = ``alt`` (1-sigma, m); None without both horizontal sigmas.
+
+    The east-north covariance comes from the error ellipse when it is given: with the major
+    axis at ``orient`` (theta, from north towards east), ``cov_en = (major^2 - minor^2)
+    sin(theta) cos(theta)``, bounded by ``sigma_e sigma_n`` so that the 2x2 stays positive
+    semi-definite when the receiver's figures disagree.
+    """
+    sigma_e_m, sigma_n_m = sigmas.lon_m, sigmas.lat_m
+    if sigma_e_m is None or sigma_n_m is None:
+        return None
+    cov_en_m2 = 0.0
+    major_m, minor_m, orient_deg = sigmas.major_m, sigmas.minor_m, sigmas.orient_deg
+    if major_m is not None and minor_m is not None and orient_deg is not None:
+        theta = math.radians(orient_deg)
+        cov = (major_m**2 - minor_m**2) * math.sin(theta) * math.cos(theta)
+        bound = sigma_e_m * sigma_n_m
+        cov_en_m2 = min(max(cov, -bound), bound)
+    return FixUncertainty(
+        sigma_e_m=sigma_e_m, sigma_n_m=sigma_n_m, sigma_u_m=sigmas.alt_m, cov_en_m2=cov_en_m2
+    )
 
 
 def gst_from_uncertainty(
@@ -523,9 +562,25 @@ def sky_object(sky: Sky) -> dict[str, object] | None:
         "device": sky.device or None,
         "time": _time_member(sky.time_s),
     }
-    dops = sky.dops
-    if dops is not None:
-        obj.update(gdop=dops.gdop, hdop=dops.hdop, pdop=dops.pdop, tdop=dops.tdop, vdop=dops.vdop)
+    dops = sky.dops or Dops()
+    geometry = geometry_dops([
+        (s.azimuth_deg, s.elevation_deg)
+        for s in sky.satellites
+        if s.used and s.azimuth_deg is not None and s.elevation_deg is not None
+        and 0.0 <= s.elevation_deg <= 90.0
+    ])  # fmt: skip
+    if geometry is not None:  # gpsd fills the DOPs the receiver did not give from the geometry
+        obj.update(xdop=geometry.xdop, ydop=geometry.ydop)
+        dops = Dops(
+            hdop=geometry.hdop if dops.hdop is None else dops.hdop,
+            vdop=geometry.vdop if dops.vdop is None else dops.vdop,
+            pdop=geometry.pdop if dops.pdop is None else dops.pdop,
+            tdop=geometry.tdop if dops.tdop is None else dops.tdop,
+            gdop=geometry.gdop if dops.gdop is None else dops.gdop,
+        )
+    members = {"gdop": dops.gdop, "hdop": dops.hdop, "pdop": dops.pdop, "tdop": dops.tdop,
+               "vdop": dops.vdop}  # fmt: skip
+    obj.update({name: value for name, value in members.items() if value is not None})
     if sky.satellites:
         obj["nSat"] = len(sky.satellites)
         obj["uSat"] = sum(1 for s in sky.satellites if s.used)

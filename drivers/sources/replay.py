@@ -39,8 +39,8 @@ from markovgps.core.errors import DeviceError, EndOfSourceError, ProtocolError
 from ..compressed import open_maybe_gzip
 from ..gpsd_log import LogHeader, parse_log_header
 from ..recording import RecordingHeader, RecordingReader, looks_like_recording
-from .base import ByteSource, Chunk, Clock, MonotonicClock
-from .uri import ReplaySettings
+from .base import PTY_LINE, ByteSource, Chunk, Clock, MonotonicClock
+from .uri import LineSettings, ReplaySettings
 
 log = logging.getLogger(__name__)
 
@@ -76,6 +76,10 @@ class ReplaySource(ByteSource):
     @property
     def live(self) -> bool:
         return False
+
+    @property
+    def serial_line(self) -> LineSettings:
+        return PTY_LINE
 
     @property
     def date_hint(self) -> dt.date | None:

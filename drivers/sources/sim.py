@@ -49,8 +49,8 @@ from markovgps.core.simulation import (
 )
 
 from ..nmea_out import gga_sentence, gst_sentence, rmc_sentence
-from .base import ByteSource, Chunk, Clock, MonotonicClock
-from .uri import SimSettings
+from .base import PTY_LINE, ByteSource, Chunk, Clock, MonotonicClock
+from .uri import LineSettings, SimSettings
 
 #: The simulated site (lat_deg, lon_deg, height above the ellipsoid m) and its geoid separation.
 SIM_SITE = (48.148600, 11.567900, 520.0)
@@ -107,6 +107,10 @@ class SimSource(ByteSource):
     @property
     def live(self) -> bool:
         return False
+
+    @property
+    def serial_line(self) -> LineSettings:
+        return PTY_LINE
 
     def open(self) -> None:
         self._block = None
