@@ -20,14 +20,17 @@ Cases:
   --write-config``, evaluated with ``--start 06:00`` against the mean of the whole 12 h file;
   ``mtk_default`` the same window with no configuration at all;
 * ``thunderbolt``: the Thunderbolt's TSIP fixes against its surveyed point (the README's,
-  rounded to 0.1 mm of a degree: about 5 m);
+  rounded to 1e-4 degree: about 5 m); ``copernicus``: the Copernicus II's 0x8F-23 fixes
+  against their own mean (a static antenna without a surveyed point);
+* ``geonet_*``: single-point fixes of the two GEONET RINEX sessions against their headers'
+  APPROX POSITION; ``nagoya_static_rinex``: the mosaic-X5 RINEX against rover_position.txt;
 * ``sim_{drive,walk}_{default,vehicle}``: ``sim:?motion=M&seed=S`` for 1 h, seeds 1-3,
   pooled (the RMS over all epochs of all seeds; p95 and worst of the pooled errors);
 * ``city_{default,vehicle}``: issue 9's realistic simulated drive, 20 seeds of 2 h
   (``--seeds`` fewer for a quick look), and ``stop_and_go_default`` (harder manoeuvres).
 
-The recordings not listed carry no positions (RINEX observations, RT17 measurements, a
-Copernicus log without dated fixes). Progress goes to stderr when it is a terminal.
+The RT17 files are not listed (the 2014-07-05 set has a wrong receiver clock, the 07-06
+one is 22 minutes at 15 s). Progress goes to stderr when it is a terminal.
 """
 
 from __future__ import annotations
@@ -352,6 +355,34 @@ def cases(root: Path, tmp: Path, seeds: int, sim_seeds: int, only: set[str] | No
         out.append(
             Case("mtk_default", [str(mtk)], truth, None, after_six, targets=never_worse_checks)
         )
+    for obs in sorted((root / "geonet-rinex").glob("*.05o")):
+        # the station's coordinate: the header's APPROX POSITION XYZ (the network's)
+        approx = next(ln for ln in obs.read_text().splitlines() if "APPROX POSITION XYZ" in ln)
+        x, y, z = approx.split()[:3]
+        out.append(
+            Case(
+                f"geonet_{obs.stem[:4]}",
+                [str(obs)],
+                f"ecef:{x},{y},{z}",
+                None,
+                targets=never_worse_checks,
+            )
+        )
+    static_rinex = root / "nagoya-static-rinex"
+    if (static_rinex / "rover.obs.gz").is_file():
+        lat, lon, hae = (static_rinex / "rover_position.txt").read_text().split()[:3]
+        out.append(
+            Case(
+                "nagoya_static_rinex",
+                [f"replay:{static_rinex / 'rover.obs.gz'}?nav={static_rinex / 'base.nav'}"],
+                f"fix:{lat},{lon},{hae}",
+                None,
+                targets=never_worse_checks,
+            )
+        )
+    copernicus = root / "trimble-tsip" / "copernicus2.tsip"
+    if copernicus.is_file():
+        out.append(Case("copernicus", [str(copernicus)], "mean", None, targets=never_worse_checks))
     if thunderbolt.is_file():
         out.append(
             Case(
