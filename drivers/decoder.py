@@ -14,6 +14,10 @@ reports out. One instance per device; it is incremental and never raises on bad 
   GPS week rollover), as gpsd does for its regression logs; other comments are ignored.
 * DCOL link bytes (ACK/NAK/ENQ) between packets -> :class:`LinkEvent` (for the DCOL
   handshake), counted in :attr:`DecoderCounters.link_events`.
+* An RTKLIB solution stream (a ``.pos`` file, rtkrcv's output: it starts with a ``%``
+  header line) -> :class:`.rtklib_pos.PosDecoder` -> Epoch. It is told apart by its first
+  bytes and then read as a whole by that decoder (its lines are not receiver frames);
+  unreadable lines count as ``unparsed``.
 
 Reports are returned in stream order. ``flush()`` emits what is still pending (end of
 stream, or a receiver that went quiet). ``on_frame``, when set, is called with every frame
@@ -37,6 +41,7 @@ from .framing import Frame, Framer, Protocol
 from .gpsd_log import parse_date_comment
 from .nmea import NmeaRangeError, parse_sentence, sentence_address
 from .positioning import Positioner
+from .rtklib_pos import PosDecoder, looks_like_pos
 from .sky import Sky
 from .tsip import TsipDecoder
 
@@ -97,6 +102,9 @@ class StreamDecoder:
         self._link_events = 0
         self._discards_seen = (-1, -1, -1)
         self._keys: dict[bytes, str] = {}  # sentence address -> cycle key
+        self._pos: PosDecoder | None = None  # set when the stream is an RTKLIB solution
+        self._pos_bytes = 0
+        self._started = False  # the first non-blank bytes have been seen
         # Called with every frame before it is decoded (e.g. to pass NMEA through raw).
         self.on_frame: Callable[[Frame], None] | None = None
 
@@ -104,11 +112,12 @@ class StreamDecoder:
     def counters(self) -> DecoderCounters:
         """A snapshot of the counters."""
         stats = self.framer.stats
+        pos_bad = 0 if self._pos is None else self._pos.bad_lines
         return DecoderCounters(
-            bytes_in=stats.bytes_in,
+            bytes_in=stats.bytes_in + self._pos_bytes,
             bytes_discarded=stats.bytes_discarded,
             bad_checksums=stats.bad_checksums,
-            unparsed=self._unparsed + self.tsip.unparsed,
+            unparsed=self._unparsed + self.tsip.unparsed + pos_bad,
             out_of_range=self._out_of_range,
             late_sentences=self.nmea.late_records + self.tsip.late_packets,
             link_events=self._link_events,
@@ -124,6 +133,15 @@ class StreamDecoder:
 
     def feed(self, chunk: bytes, rx_time_s: float | None = None) -> list[Report]:
         """Reports completed by ``chunk`` (received at ``rx_time_s``, POSIX seconds)."""
+        if not self._started:
+            if not chunk.strip():
+                return []
+            self._started = True
+            if looks_like_pos(chunk):
+                self._pos = PosDecoder(self.device)
+        if self._pos is not None:
+            self._pos_bytes += len(chunk)
+            return list(self._pos.feed(chunk))
         frames = self.framer.feed(chunk, rx_time_s)
         if not frames:
             return []
@@ -136,6 +154,8 @@ class StreamDecoder:
         first; for a timeout (``end_of_stream=False``, the line went quiet) the framer keeps
         its bytes, in case the rest of the frame still arrives.
         """
+        if self._pos is not None:
+            return list(self._pos.flush()) if end_of_stream else []
         reports = self._decode(self.framer.flush()) if end_of_stream else []
         reports.extend(self.nmea.flush())
         reports.extend(self.tsip.flush())

@@ -15,6 +15,9 @@ Three kinds of file, told apart by their first bytes:
   does;
 * **plain captures** (anything else): like a gpsd log without a header.
 
+A gzip-compressed file (told by its first two bytes) is replayed as its content. An RTKLIB
+solution file (``.pos``) is a plain capture whose lines the stream decoder recognises.
+
 Receive times of files without them are synthetic: the ``# Date:`` day at 00:00 UTC (or 0.0)
 plus the bytes delivered so far divided by ``rate_bytes_per_s``. With ``loop`` > 1 (or
 forever) every pass continues the receive-time clock (recordings: plus one second between
@@ -262,7 +265,11 @@ def _line_pieces(f: BinaryIO, chunk_bytes: int) -> Iterator[bytes]:
     """The stream cut after each LF, and at least every ``chunk_bytes`` bytes."""
     buf = b""
     while True:
-        block = f.read(_BLOCK_BYTES)
+        try:
+            block = f.read(_BLOCK_BYTES)
+        except (EOFError, OSError) as err:  # a torn gzip file: replay up to the tear
+            log.warning("%s: %s; replayed up to there", getattr(f, "name", "replay"), err)
+            block = b""
         buf += block
         pos = 0
         while True:

@@ -88,7 +88,7 @@ nav          RINEX navigation file for a RINEX observation file (implies     bes
 option       meaning                                default
 ===========  =====================================  =======
 seed         random seed (integer)                  1
-motion       one of static, walk, drive             static
+motion       static walk drive city stop-and-go     static
 speed        pace: real time times this; ``inf`` =  1
              as fast as the reader takes epochs
 ===========  =====================================  =======
@@ -106,7 +106,7 @@ from markovgps.core.errors import UriError
 
 SCHEMES = ("serial", "usb", "tcp", "gpsd", "replay", "sim")
 PARITIES = ("N", "E", "O", "M", "S")
-SIM_MOTIONS = ("static", "walk", "drive")
+SIM_MOTIONS = ("static", "walk", "drive", "city", "stop-and-go")
 TRIMBLE_USB_VENDOR_ID = 0x099E
 GPSD_DEFAULT_PORT = 2947
 

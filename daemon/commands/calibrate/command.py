@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 
 from markovgps.core.errors import MarkovGpsError, ProtocolError, TooShortError
 from markovgps.daemon.commands.progress import Progress
+from markovgps.daemon.tracking.window import WindowCut, add_window_arguments, window_of
 from markovgps.drivers.epoch import Epoch
 from markovgps.drivers.sources.uri import DEVICE_FOLDER
 
@@ -120,6 +121,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="for a device URI: stop reading after this long (default: until the source ends "
         "or Ctrl-C)",
     )
+    add_window_arguments(parser)
 
 
 def _csv_columns(path: Path, header: Sequence[str]) -> tuple[int, int, int, int]:
@@ -484,6 +486,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         progress.show(f"reading {args.session}")
         fixes = load_fixes(args.session, args.duration_s, progress, args.nav)
+        cut = WindowCut(window_of(args))
+        fixes = [f for f in fixes if cut.keeps(f[0])]
         if not fixes:
             raise ProtocolError(f"{args.session}: no fixes with a time and a position")
         times, lats, lons, alts = zip(*fixes, strict=True)

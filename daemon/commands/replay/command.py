@@ -36,6 +36,7 @@ from markovgps.daemon.config import (
     load_daemon_config,
 )
 from markovgps.daemon.tracking.session import add_nav_argument, never_ends, session_uri
+from markovgps.daemon.tracking.window import WindowCut, add_window_arguments, window_of
 
 if TYPE_CHECKING:
     from markovgps.daemon.commands.replay.session import ReplayRow
@@ -68,6 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="stop after N epochs (needed for sources that never end, e.g. sim:)",
     )
+    add_window_arguments(parser)
 
 
 def _row_time(row: ReplayRow) -> str:
@@ -107,8 +109,13 @@ def run(args: argparse.Namespace) -> int:
             raise MarkovGpsError(f"--max-epochs {args.max_epochs}: need at least 1")
         source = open_source(uri)
         fix_filter = filter_from_config(cfg)
+        window = window_of(args)
         replay = SessionReplay(
-            source, fix_filter, max_epochs=args.max_epochs, record_steps=args.smooth
+            source,
+            fix_filter,
+            max_epochs=args.max_epochs,
+            record_steps=args.smooth,
+            keep=WindowCut(window).keeps if window.bounded else None,
         )
         replay.open()
     except MarkovGpsError as exc:
