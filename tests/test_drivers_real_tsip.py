@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 
 import pytest
-from conftest import require
+from conftest import testdata
 
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
@@ -22,10 +22,8 @@ THUNDERBOLT_LAT_DEG, THUNDERBOLT_LON_DEG, THUNDERBOLT_HAE_M = -37.7852, 145.1254
 
 
 @pytest.fixture(scope="module")
-def tsip_dir(gpsd_testdata: Path) -> Path:
-    folder = gpsd_testdata.parent / "real" / "trimble-tsip"
-    require(folder.is_dir(), f"real TSIP recordings not found at {folder}")
-    return folder
+def tsip_dir() -> Path:
+    return testdata("real", "trimble-tsip")
 
 
 def _epochs(path: Path) -> tuple[list[Epoch], StreamDecoder]:

@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import StepClock, _testdata_root, require, require_program
+from conftest import StepClock, require_program, testdata
 
 from markovgps.core.errors import DeviceError, EndOfSourceError, ProtocolError, UriError
 from markovgps.drivers.rinex.nav import read_nav
@@ -38,12 +38,7 @@ NAV_REL = 5e-12  # 12 digits after the point of a D19.12 mantissa (RTKLIB prints
 
 def real_file(folder: str, name: str) -> Path:
     """``real/<folder>/<name>`` of the shared test data; skips the test when missing."""
-    root = _testdata_root()
-    for base in (root / "real", root.parent / "real"):
-        if (base / folder / name).is_file():
-            return base / folder / name
-    require(False, f"test data real/{folder}/{name} not found under {root} or its parent")
-    raise AssertionError
+    return testdata("real", folder, name)
 
 
 def raw(path: Path) -> list[RawObsEpoch]:
