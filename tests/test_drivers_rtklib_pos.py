@@ -10,11 +10,11 @@ from pathlib import Path
 import pytest
 
 from markovgps.core.frames import LocalFrame, geodetic_to_ecef_scalar
-from markovgps.drivers.session_files import read_session_bytes
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
 from markovgps.drivers.nmea_out import gga_sentence, rmc_sentence
 from markovgps.drivers.rtklib_pos import PosDecoder, looks_like_pos
+from markovgps.drivers.session_files import read_session_bytes
 
 GPS_UTC_2023_S = 18  # GPS - UTC since 2017-01-01
 

@@ -41,11 +41,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from markovgps.core.errors import MarkovGpsError
 from markovgps.core.frames import ecef_to_geodetic, geodetic_to_ecef
-from markovgps.drivers.session_files import read_session_bytes
 from markovgps.drivers.decoder import DecoderCounters
 from markovgps.drivers.epoch import Epoch, FixMode
 from markovgps.drivers.framing import Framer
 from markovgps.drivers.nmea import NmeaPosition, parse_sentence
+from markovgps.drivers.session_files import read_session_bytes
 
 from .fix import SmoothedFix
 

@@ -29,6 +29,7 @@ from markovgps.daemon.config import (
     add_config_file_argument,
     load_daemon_config,
 )
+from markovgps.daemon.tracking.session import add_nav_argument
 from markovgps.daemon.tracking.window import add_window_arguments, window_of
 
 
@@ -44,6 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_config_file_argument(parser)
     add_window_arguments(parser)
+    add_nav_argument(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument(
         "--plots", metavar="DIR", type=Path, default=None, help="write the plots into DIR"
@@ -77,7 +79,12 @@ def run(args: argparse.Namespace) -> int:
     window = window_of(args)
     try:
         result = evaluate_session(
-            args.session, args.truth, cfg, window=window, max_epochs=args.max_epochs
+            args.session,
+            args.truth,
+            cfg,
+            window=window,
+            max_epochs=args.max_epochs,
+            nav=args.nav,
         )
     except MarkovGpsError as exc:
         return _error(str(exc))

@@ -47,10 +47,12 @@ def evaluate_session(
     window: TimeWindow | None = None,
     max_epochs: int | None = None,
     smooth: bool = True,
+    nav: str | None = None,
 ) -> SessionEvaluation:
     """Replay, smooth and score ``session`` (see the module docstring).
 
-    ``truth_spec`` None takes the source's own truth (the simulator). Raises
+    ``truth_spec`` None takes the source's own truth (the simulator); ``nav`` a RINEX
+    observation file's navigation file. Raises
     MarkovGpsError (a subclass naming the problem) for a session or truth that cannot be
     read and for a source that never ends without ``max_epochs``.
     """
@@ -58,7 +60,7 @@ def evaluate_session(
     from markovgps.daemon.tracking.session import never_ends, session_uri
     from markovgps.drivers.sources import open_source
 
-    uri = session_uri(session)
+    uri = session_uri(session, nav)
     if max_epochs is None and never_ends(uri):
         raise MarkovGpsError(f"{uri}: this source never ends; give --max-epochs")
     source = open_source(uri)
@@ -76,7 +78,7 @@ def evaluate_session(
     smoothing_error = None
     if smooth:
         try:
-            rows = smooth_rows(fix_filter.bank.design, rows, replay.row_steps, replay.steps)
+            rows = list(smooth_rows(fix_filter.bank.design, rows, replay.row_steps, replay.steps))
         except (np.linalg.LinAlgError, ValueError, ArithmeticError) as err:
             smoothing_error = f"{type(err).__name__}: {err}"
             log.warning("%s: the RTS smoother failed (%s); no smoothed series", uri, err)
