@@ -25,16 +25,22 @@ class _GzipToTheTear(gzip.GzipFile):
 
     torn = False
 
+    def read1(self, size: int = -1) -> bytes:
+        """As :meth:`read`: a text wrapper reads through this one."""
+        if self.torn:
+            return b""
+        try:
+            return super().read1(size)
+        except (EOFError, gzip.BadGzipFile) as err:
+            self.torn = True
+            log.warning("%s: compressed file ends early (%s)", self.name, err)
+            return b""
+
     def read(self, size: int | None = -1) -> bytes:
         want = -1 if size is None or size < 0 else size
         out = bytearray()
         while not self.torn and (want < 0 or len(out) < want):
-            try:
-                piece = self.read1(_BLOCK_BYTES if want < 0 else want - len(out))
-            except (EOFError, gzip.BadGzipFile) as err:
-                self.torn = True
-                log.warning("%s: compressed file ends early (%s)", self.name, err)
-                break
+            piece = self.read1(_BLOCK_BYTES if want < 0 else want - len(out))
             if not piece:
                 break
             out += piece

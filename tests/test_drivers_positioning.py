@@ -96,8 +96,9 @@ def test_decode_spp_prints_tpv_and_sky(capsys: pytest.CaptureFixture[str]) -> No
     assert abs(float(first["lon"]) - BASE_LON_DEG) < 1e-3  # type: ignore[arg-type]
     assert all(k in first for k in ("epx", "epy", "epv", "altHAE"))
     assert all(sat["used"] for sat in skies[0]["satellites"])  # type: ignore[attr-defined]
-    assert main(["decode", str(path)]) == 0
-    assert capsys.readouterr().out == ""  # without --spp: no position record, nothing
+    assert main(["decode", str(path)]) == 1  # without --spp: no position record, no epoch
+    captured = capsys.readouterr()
+    assert captured.out == "" and "--spp" in captured.err
 
 
 def test_bad_measurements_are_counted_not_raised() -> None:

@@ -121,7 +121,10 @@ def run(args: argparse.Namespace) -> int:
             print(dict(stream.decoder.positioner.counters), file=sys.stderr)
     if epochs == 0:
         counters = stream.decoder_counters
-        print(f"markovgps decode: {path}: no epoch decoded ({counters})", file=sys.stderr)
+        hint = ""
+        if not args.spp and counters.frames.get("dcol"):
+            hint = "; a Data Collector stream without position records: --spp computes them"
+        print(f"markovgps decode: {path}: no epoch decoded ({counters}){hint}", file=sys.stderr)
         return 1
     return 0
 
