@@ -8,8 +8,9 @@ field's type saying what the key holds and its metadata how its value is checked
 Resolution (:func:`resolve_config_path`, :func:`load_daemon_config`): ``--config FILE``,
 else :data:`SYSTEM_CONFIG_PATH` when it exists, else the built-in defaults. A file may be
 partial: it is merged over the defaults table by table, key by key (an array replaces the
-default array whole). Naming ``motion.model`` without ``alpha_per_s``/``sigma_x_mps`` takes
-that model's values (:data:`MOTION_PRESETS`). Command-line flags go over the file
+default array whole). Naming ``motion.model`` takes that model's values
+(:data:`MOTION_PRESETS`); an explicit ``alpha_per_s``/``sigma_x_mps`` that contradicts them
+is an error (``model = "custom"`` takes them as given). Command-line flags go over the file
 (:func:`apply_overrides`).
 
 Validation reports every problem at once: :class:`ConfigInvalidError` (a
@@ -25,6 +26,7 @@ from __future__ import annotations
 import argparse
 import enum
 import ipaddress
+import math
 import os
 import re
 import tomllib
@@ -65,6 +67,7 @@ __all__ = [  # the API the daemon and the CLI use; the problem types are re-expo
     "COMMAND_LINE",
     "DEFAULTS",
     "EX_CONFIG",
+    "GM2_CORRELATION_TIME_PER_BETA",
     "MOTION_PRESETS",
     "SYSTEM_CONFIG_PATH",
     "Config",
@@ -199,11 +202,13 @@ def is_loopback(host: str) -> bool:
 
 
 class MotionModel(enum.StrEnum):
-    """The antenna's motion: a preset of :class:`MotionConfig`'s alpha and sigma_x."""
+    """The antenna's motion: a preset of :class:`MotionConfig`'s alpha and sigma_x, or
+    ``custom``: the ``alpha_per_s`` and ``sigma_x_mps`` the file gives."""
 
     STATIC = "static"
     QUASI_STATIC = "quasi-static"
     VEHICLE = "vehicle"
+    CUSTOM = "custom"
 
 
 class FrameReference(enum.StrEnum):
@@ -287,7 +292,13 @@ class FrameConfig:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class MotionConfig:
-    """``[motion]``: the vehicle model of MODEL.md section 3 (the same on every axis)."""
+    """``[motion]``: the vehicle model of MODEL.md section 3 (the same on every axis).
+
+    A named preset (:data:`MOTION_PRESETS`) fixes ``alpha_per_s`` and ``sigma_x_mps``: an
+    explicit key that contradicts it is an error, so that editing the name always takes
+    effect. Other values need ``model = "custom"``, which a table that gives them without
+    naming a model gets.
+    """
 
     model: MotionModel = MotionModel.QUASI_STATIC
     alpha_per_s: float = field(default=0.05, metadata=checks(_POSITIVE))
@@ -317,12 +328,49 @@ class MeasurementConfig:
     gst_reference_time_s: float = field(default=600.0, metadata=checks(_POSITIVE))
 
 
+#: The correlation time of a GM2 error, in units of 1/beta: its autocorrelation falls to 1/e
+#: at tau* = 2.146/beta (MODEL.md section 2).
+GM2_CORRELATION_TIME_PER_BETA = 2.146
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ErrorAxisConfig:
-    """``[filter.error.<axis>]``: the second-order Gauss-Markov error (MODEL.md section 2)."""
+    """``[filter.error.<axis>]``: the receiver's position error on one axis, as components.
+
+    * slow, always present: the second-order Gauss-Markov process of MODEL.md section 2,
+      rate ``beta_per_s`` (1/s) and standard deviation ``sigma_u_m`` (m); autocovariance
+      ``sigma_u^2 exp(-beta t) (1 + beta t)``;
+    * fast, optional: a first-order Gauss-Markov process of correlation time ``fast_tau_s``
+      (s) and standard deviation ``fast_sigma_m`` (m); autocovariance
+      ``fast_sigma^2 exp(-t / fast_tau)``. Both keys or neither; ``fast_tau_s`` shorter
+      than the slow part's correlation time ``2.146 / beta``;
+    * steps, optional: occasional jumps of the error (a satellite-set change), of 1-sigma
+      size ``step_sigma_m`` (m) every ``step_interval_s`` (s) on average. As a random walk
+      the steps diffuse at ``step_sigma^2 / step_interval`` (m^2/s); ``step_sigma_m`` alone
+      is the size a normal step has (for the white-noise floor or a robust update).
+      ``step_interval_s`` needs ``step_sigma_m``.
+
+    The white noise on top of these is ``[measurement] sigma_p_m``.
+    """
 
     beta_per_s: float = field(default=0.01, metadata=checks(_POSITIVE))
     sigma_u_m: float = field(default=1.5, metadata=checks(_NON_NEGATIVE))
+    fast_tau_s: float | None = field(default=None, metadata=checks(_POSITIVE))
+    fast_sigma_m: float | None = field(default=None, metadata=checks(_NON_NEGATIVE))
+    step_sigma_m: float | None = field(default=None, metadata=checks(_NON_NEGATIVE))
+    step_interval_s: float | None = field(default=None, metadata=checks(_POSITIVE))
+
+    @property
+    def has_fast(self) -> bool:
+        """True when the fast first-order component is configured (both of its keys)."""
+        return self.fast_tau_s is not None and self.fast_sigma_m is not None
+
+    @property
+    def step_diffusion_m2_per_s(self) -> float | None:
+        """``step_sigma_m^2 / step_interval_s``, m^2/s: the steps as a random walk (or None)."""
+        if self.step_sigma_m is None or self.step_interval_s is None:
+            return None
+        return self.step_sigma_m**2 / self.step_interval_s
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -415,12 +463,41 @@ DEFAULTS = Config()
 # -- presets --
 
 
+_MOTION_VALUES = ("alpha_per_s", "sigma_x_mps")
+
+
 def _motion_preset(cls: Any, given: Mapping[str, object], fallback: Any) -> Any:
-    """A ``[motion]`` table naming its model falls back to that model's alpha and sigma."""
-    model = given.get("model") if cls is MotionConfig else None
+    """A ``[motion]`` table naming a preset falls back to that model's alpha and sigma; one
+    that gives alpha or sigma without naming a model is ``custom``."""
+    if cls is not MotionConfig:
+        return fallback
+    model = given.get("model")
     if isinstance(model, str) and model in tuple(MotionModel):
-        return MOTION_PRESETS[MotionModel(model)]
+        return MOTION_PRESETS.get(MotionModel(model), replace(fallback, model=MotionModel(model)))
+    if model is None and any(name in given for name in _MOTION_VALUES):
+        return replace(fallback, model=MotionModel.CUSTOM)
     return fallback
+
+
+def _check_motion(given: object, motion: MotionConfig, out: Problems) -> None:
+    """A named preset's explicit alpha/sigma must be the preset's; ``custom`` needs both."""
+    if not isinstance(given, Mapping) or "model" not in given:
+        return
+    preset = MOTION_PRESETS.get(motion.model)
+    for name in _MOTION_VALUES:
+        value = getattr(motion, name)
+        if preset is None:
+            if name not in given:
+                out.add(f"motion.{name}", 'a value (required with model = "custom")', "no value")
+            continue
+        wanted = getattr(preset, name)
+        if name in given and not math.isclose(value, wanted, rel_tol=1e-9, abs_tol=1e-12):
+            out.add(
+                f"motion.{name}",
+                f'{wanted:g} (the value of model = "{motion.model}"), or no {name} key; '
+                f'set model = "custom" to use another value',
+                describe(given[name]),
+            )
 
 
 # -- checks across keys --
@@ -448,8 +525,43 @@ def _check_listeners(
                 )
 
 
+def _check_error_components(error: ErrorConfig, out: Problems) -> None:
+    """The optional error components of each axis: whole, and separable from the slow part."""
+    for axis, comp in zip(AXES, error.axes, strict=True):
+        key = f"filter.error.{axis}"
+        if any(p.key.startswith(key + ".") for p in out.items):
+            continue  # a key of this axis is invalid already (and kept its fallback)
+        if (comp.fast_tau_s is None) != (comp.fast_sigma_m is None):
+            given, missing = (
+                ("fast_tau_s", "fast_sigma_m")
+                if comp.fast_sigma_m is None
+                else ("fast_sigma_m", "fast_tau_s")
+            )
+            out.add(
+                f"{key}.{missing}",
+                f"a value (the fast component needs both fast_tau_s and fast_sigma_m; "
+                f"{key}.{given} is set)",
+                "no value",
+            )
+        slow_s = GM2_CORRELATION_TIME_PER_BETA / comp.beta_per_s
+        if comp.fast_tau_s is not None and comp.fast_tau_s >= slow_s:
+            out.add(
+                f"{key}.fast_tau_s",
+                f"a correlation time shorter than the slow part's 2.146/beta_per_s = "
+                f"{slow_s:g} s (else fast and slow components cannot be told apart)",
+                describe(comp.fast_tau_s),
+            )
+        if comp.step_interval_s is not None and comp.step_sigma_m is None:
+            out.add(
+                f"{key}.step_sigma_m",
+                f"a value (the steps' size is needed with {key}.step_interval_s)",
+                "no value",
+            )
+
+
 def _check_across(cfg: Config, out: Problems) -> None:
     _check_listeners(cfg.listen, out)
+    _check_error_components(cfg.filter.error, out)
     frame = cfg.frame
     if frame.reference is FrameReference.FIXED:
         for name in ("lat_deg", "lon_deg", "alt_m"):
@@ -491,6 +603,8 @@ def parse_config(tables: Mapping[str, Any], file: str = BUILT_IN) -> Config:
     """
     out = Problems(file)
     cfg: Config = build(Config, tables, DEFAULTS, out, preset=_motion_preset)
+    if not any(p.key.startswith("motion.") for p in out.items):
+        _check_motion(tables.get("motion"), cfg.motion, out)
     _check_across(cfg, out)
     out.raise_if_any()
     return replace(cfg, loaded_from=file)
@@ -630,8 +744,13 @@ def load_daemon_config(
 
 
 def config_tables(cfg: Config) -> dict[str, Any]:
-    """``cfg`` as TOML tables: every key that has a value (unset optional keys are left out)."""
-    return tables_of(cfg)
+    """``cfg`` as TOML tables: every key that has a value (unset optional keys are left out),
+    except a preset motion model's alpha and sigma, which the model's name alone gives."""
+    tables = tables_of(cfg)
+    if cfg.motion.model in MOTION_PRESETS:
+        for name in _MOTION_VALUES:
+            del tables["motion"][name]
+    return tables
 
 
 def with_error_models(

@@ -89,6 +89,22 @@ def test_example_file_equals_the_built_in_defaults() -> None:
     assert flat_keys(tables) == flat_keys(cfgmod.config_tables(DEFAULTS))
 
 
+def test_error_components_are_read_with_their_units(tmp_path: Path) -> None:
+    cfg = load_config(
+        write(
+            tmp_path,
+            "[filter.error.east]\nbeta_per_s = 5e-4\nsigma_u_m = 1.2\nfast_tau_s = 60\n"
+            "fast_sigma_m = 0.7\nstep_sigma_m = 0.8\nstep_interval_s = 1200\n",
+        )
+    )
+    east = cfg.filter.error.east
+    assert (east.fast_tau_s, east.fast_sigma_m, east.step_sigma_m) == (60.0, 0.7, 0.8)
+    assert east.has_fast and not cfg.filter.error.north.has_fast
+    assert east.step_diffusion_m2_per_s == pytest.approx(0.8**2 / 1200, rel=1e-15)
+    assert cfg.filter.error.north.step_diffusion_m2_per_s is None
+    assert DEFAULTS.filter.error.up.fast_tau_s is None  # the defaults: the paper's one GM2
+
+
 def test_example_file_documents_every_key() -> None:
     """Each key of the schema appears, set or commented out, under its table, after a comment."""
     table = ""
@@ -139,10 +155,39 @@ def test_partial_file_merges_key_by_key_over_the_defaults(tmp_path: Path) -> Non
 def test_naming_a_motion_model_brings_its_alpha_and_sigma(tmp_path: Path) -> None:
     vehicle = load_config(write(tmp_path, '[motion]\nmodel = "vehicle"\n')).motion
     assert (vehicle.alpha_per_s, vehicle.sigma_x_mps) == (0.02, 2.0)
-    static = load_config(write(tmp_path, '[motion]\nmodel = "static"\nalpha_per_s = 0.5\n'))
-    assert (static.motion.alpha_per_s, static.motion.sigma_x_mps) == (0.5, 0.0)
+    # an explicit key equal to the preset is fine
+    static = load_config(write(tmp_path, '[motion]\nmodel = "static"\nalpha_per_s = 1\n'))
+    assert (static.motion.alpha_per_s, static.motion.sigma_x_mps) == (1.0, 0.0)
     assert DEFAULTS.motion.alpha_per_s == 0.05
     assert DEFAULTS.motion.sigma_x_mps == 0.03
+
+
+def test_explicit_motion_values_that_contradict_the_named_model_are_an_error(
+    tmp_path: Path,
+) -> None:
+    """The trap of issue 9: editing the name of a file with explicit values changed nothing."""
+    path = write(tmp_path, '[motion]\nmodel = "static"\nalpha_per_s = 0.05\nsigma_x_mps = 0.03\n')
+    found = problems_of(path)
+    assert [p.key for p in found] == ["motion.alpha_per_s", "motion.sigma_x_mps"]
+    assert 'the value of model = "static"' in found[0].expected
+    assert 'model = "custom"' in found[0].expected
+    assert found[0].file == str(path) and "0.05" in found[0].found
+
+
+def test_custom_motion_takes_the_given_values(tmp_path: Path) -> None:
+    named = load_config(
+        write(tmp_path, '[motion]\nmodel = "custom"\nalpha_per_s = 0.1\nsigma_x_mps = 0.5\n')
+    ).motion
+    assert (named.model, named.alpha_per_s, named.sigma_x_mps) == ("custom", 0.1, 0.5)
+    unnamed = load_config(write(tmp_path, "[motion]\nalpha_per_s = 0.2\n")).motion
+    assert (unnamed.model, unnamed.alpha_per_s) == ("custom", 0.2)
+    (missing,) = problems_of(write(tmp_path, '[motion]\nmodel = "custom"\nalpha_per_s = 1\n'))
+    assert missing.key == "motion.sigma_x_mps" and "custom" in missing.expected
+    # written back: a preset by its name alone, custom values explicitly
+    text = dump_config(dataclasses.replace(DEFAULTS, motion=named))
+    assert load_config(write(tmp_path, text)).motion == named
+    vehicle = load_config(write(tmp_path, '[motion]\nmodel = "vehicle"\n'))
+    assert tomllib.loads(dump_config(vehicle))["motion"] == {"model": "vehicle"}
 
 
 def test_resolution_order(tmp_path: Path) -> None:
@@ -252,6 +297,35 @@ def test_remote_bind_needs_allow_remote(tmp_path: Path) -> None:
         ),
         ('[filter.error]\nsource = "learned"\n', "filter.error.source", '"adaptive"'),
         ("[devices]\n", "devices", "a key of the top level"),
+        (
+            "[filter.error.east]\nfast_tau_s = 0\nfast_sigma_m = 1\n",
+            "filter.error.east.fast_tau_s",
+            "> 0",
+        ),
+        (
+            "[filter.error.east]\nfast_tau_s = 30\nfast_sigma_m = -1\n",
+            "filter.error.east.fast_sigma_m",
+            ">= 0",
+        ),
+        ("[filter.error.up]\nstep_sigma_m = -0.1\n", "filter.error.up.step_sigma_m", ">= 0"),
+        (
+            "[filter.error.north]\nstep_sigma_m = 1\nstep_interval_s = 0\n",
+            "filter.error.north.step_interval_s",
+            "> 0",
+        ),
+        # checks across keys: both fast keys, a fast part faster than the slow one, a step size
+        ("[filter.error.east]\nfast_tau_s = 30\n", "filter.error.east.fast_sigma_m", "both"),
+        ("[filter.error.up]\nfast_sigma_m = 0.5\n", "filter.error.up.fast_tau_s", "both"),
+        (
+            "[filter.error.east]\nbeta_per_s = 0.01\nfast_tau_s = 214.6\nfast_sigma_m = 1\n",
+            "filter.error.east.fast_tau_s",
+            "shorter than the slow part's 2.146/beta_per_s = 214.6 s",
+        ),
+        (
+            "[filter.error.north]\nstep_interval_s = 600\n",
+            "filter.error.north.step_sigma_m",
+            "step_interval_s",
+        ),
     ],
 )
 def test_each_kind_of_error(tmp_path: Path, text: str, key: str, expected: str) -> None:
@@ -309,7 +383,14 @@ def test_dump_round_trips_and_writes_every_key(tmp_path: Path) -> None:
             '[motion]\nmodel = "vehicle"\n'
             '[filter.error]\nsource = "calibrated"\n'
             "[filter.error.north]\nbeta_per_s = 0.0123\nsigma_u_m = 0.87\n"
-            '[listen]\nallow_remote = true\ntcp = ["192.0.2.7:2947"]\nnmea_tcp = ["[::1]:10110"]\n'
+            + "".join(
+                ("" if axis == "north" else f"[filter.error.{axis}]\n")
+                + "fast_tau_s = 45\nfast_sigma_m = 0.4\nstep_sigma_m = 0.6\n"
+                "step_interval_s = 900\n"
+                for axis in ("north", "east", "up")
+            )
+            + '[listen]\nallow_remote = true\ntcp = ["192.0.2.7:2947"]\n'
+            'nmea_tcp = ["[::1]:10110"]\n'
             '[log]\nlevel = "debug"\n',
             "changed.toml",
         )
@@ -317,7 +398,9 @@ def test_dump_round_trips_and_writes_every_key(tmp_path: Path) -> None:
     text = dump_config(changed)
     again = load_config(write(tmp_path, text, "again.toml"))
     assert again == changed
-    assert flat_keys(tomllib.loads(text)) == schema_keys()  # complete: every key written
+    # complete: every key written but the preset motion model's values, which its name gives
+    motion_values = {"motion.alpha_per_s", "motion.sigma_x_mps"}
+    assert flat_keys(tomllib.loads(text)) == schema_keys() - motion_values
     assert changed.device.setup_bytes == (b"\x10\x21\x10\x03", b"\x0a\x0b")
     assert isinstance(changed.device.parsed_uri.settings, TcpSettings)
 
