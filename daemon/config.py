@@ -60,6 +60,7 @@ from .toml_schema import (
 
 if TYPE_CHECKING:
     from markovgps.core.kalman import KalmanBank
+    from markovgps.core.tracker import TrackerDesign
 
 __all__ = [  # the API the daemon and the CLI use; the problem types are re-exported
     "AXES",
@@ -106,6 +107,7 @@ __all__ = [  # the API the daemon and the CLI use; the problem types are re-expo
     "parse_config",
     "parse_host_port",
     "resolve_config_path",
+    "tracker_design",
     "vehicle_model",
     "white_sigmas",
     "with_error_models",
@@ -303,6 +305,13 @@ class MotionConfig:
     model: MotionModel = MotionModel.QUASI_STATIC
     alpha_per_s: float = field(default=0.05, metadata=checks(_POSITIVE))
     sigma_x_mps: float = field(default=0.03, metadata=checks(_NON_NEGATIVE))
+
+
+#: The largest acceleration or braking of a road vehicle, m/s^2 (issue 9: 4 m/s^2
+#: accelerating, 8 m/s^2 braking): the tracker's manoeuvre (Singer) noise is
+#: sigma_a = MAX_ACCEL / 2 and a Doppler velocity that changes by no more than MAX_ACCEL * dt
+#: is taken at full weight (core/tracker.py).
+MAX_ACCEL_MPS2 = 8.0
 
 
 #: The alpha (1/s) and sigma_x (m/s) of each motion model.
@@ -790,6 +799,37 @@ def bank_design(cfg: Config) -> BankDesign:
     vehicle = vehicle_model(cfg)
     axes = tuple(AxisDesign(vehicle, error) for error in error_models(cfg))
     return BankDesign(axes, cfg.measurement.velocity)
+
+
+def tracker_design(cfg: Config) -> TrackerDesign:
+    """The daemon's robust filter (core/tracker.py) for ``cfg``: motion ``static`` (or
+    sigma_x = 0) holds the position; ``vehicle`` and ``quasi-static`` (the default) are the
+    Singer manoeuvre model driven by the Doppler velocity, which finds out by itself
+    whether the antenna stands still (its Doppler velocity says so) or drives; ``custom``
+    is the GM velocity of alpha, sigma_x. The error per axis: the slow GM2, the fast GM1
+    when configured, the step size (default 1 m, a satellite change of a 1-3 m receiver)."""
+    from markovgps.core.tracker import ErrorComponents, Motion, MotionKind, TrackerDesign
+
+    m = cfg.motion
+    if m.model is MotionModel.STATIC or m.sigma_x_mps == 0.0:
+        motion = Motion(MotionKind.STATIC, max_accel_mps2=MAX_ACCEL_MPS2)
+    elif m.model in (MotionModel.VEHICLE, MotionModel.QUASI_STATIC):
+        motion = Motion(MotionKind.KINEMATIC, max_accel_mps2=MAX_ACCEL_MPS2)
+    else:
+        motion = Motion(MotionKind.GM_VELOCITY, vehicle_model(cfg), MAX_ACCEL_MPS2)
+    # vertically a road vehicle accelerates far less (grade changes, bumps): an eighth
+    vertical = replace(motion, max_accel_mps2=MAX_ACCEL_MPS2 / 8.0)
+    errors = []
+    for axis in cfg.filter.error.axes:
+        errors.append(
+            ErrorComponents(
+                slow=ErrorModel(axis.beta_per_s, axis.sigma_u_m),
+                fast_tau_s=axis.fast_tau_s if axis.fast_tau_s is not None else 60.0,
+                fast_sigma_m=(axis.fast_sigma_m or 0.0) if axis.has_fast else 0.0,
+                step_sigma_m=axis.step_sigma_m if axis.step_sigma_m is not None else 1.0,
+            )
+        )
+    return TrackerDesign((motion, motion, vertical), (errors[0], errors[1], errors[2]))
 
 
 def white_sigmas(cfg: Config) -> tuple[tuple[float, ...], tuple[float, ...]]:

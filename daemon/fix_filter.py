@@ -57,6 +57,7 @@ from markovgps.core.errors import ModelError
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import KalmanBank, StepReport
 from markovgps.core.measurement import GstScaler
+from markovgps.core.tracker import Tracker, TrackerDesign, TrackerStep
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
 
 from .gpsd_json import FilterReport, FixUncertainty
@@ -103,6 +104,13 @@ class FilterCounters:
     reanchors: int = 0
     out_of_order: int = 0
     clock_resets: int = 0
+    #: epochs whose time tag jumped and that the next epochs did not confirm (held)
+    time_rejects: int = 0
+    #: robust updates (core/tracker.py): rows down-weighted / rejected, model breaks
+    downweighted: int = 0
+    rejected_rows: int = 0
+    error_resets: int = 0
+    reinits: int = 0
     restored: bool = False
 
 
@@ -154,6 +162,7 @@ class FixFilter:
         scaler: GstScaler,
         settings: FilterSettings,
         adaptive: AdaptiveConfig | None = None,
+        tracker: TrackerDesign | None = None,
     ) -> None:
         if design.n_axes != 3:
             raise ValueError("the daemon filters three axes: east, north, up")
@@ -165,11 +174,14 @@ class FixFilter:
             "gate_probability": settings.gate_probability,
             "outage_limit_s": settings.outage_limit_s,
         }
-        self.engine: KalmanBank | AdaptiveFilter = (
-            KalmanBank(design, **self._bank_options)  # type: ignore[arg-type]
-            if adaptive is None
-            else AdaptiveFilter(design, adaptive, **self._bank_options)  # type: ignore[arg-type]
-        )
+        self.tracker_design = tracker if adaptive is None else None
+        self.engine: KalmanBank | AdaptiveFilter | Tracker
+        if self.tracker_design is not None:
+            self.engine = Tracker(self.tracker_design, outage_limit_s=settings.outage_limit_s)
+        elif adaptive is None:
+            self.engine = KalmanBank(design, **self._bank_options)  # type: ignore[arg-type]
+        else:
+            self.engine = AdaptiveFilter(design, adaptive, **self._bank_options)  # type: ignore[arg-type]
         self._swaps_logged = 0
         self.frame: LocalFrame | None = (
             LocalFrame(*settings.reference) if settings.reference is not None else None
@@ -179,11 +191,16 @@ class FixFilter:
         self._quality: str | None = None
         self._streak = 0
         self._restore: tuple[dict[str, object], float, float] | None = None
+        self._pending_time: tuple[float, int] | None = None  # (time_s, epochs confirming)
 
     @property
-    def bank(self) -> KalmanBank:
-        """The live Kalman bank (a self-calibrating filter replaces it at each model swap)."""
+    def bank(self) -> KalmanBank | Tracker:
+        """The live filter (a self-calibrating filter replaces its bank at each model swap)."""
         return self.engine.bank if isinstance(self.engine, AdaptiveFilter) else self.engine
+
+    @property
+    def _layout(self) -> BankDesign | TrackerDesign:
+        return self.tracker_design if self.tracker_design is not None else self.design
 
     @property
     def learned(self) -> LearnedModel | None:
@@ -197,7 +214,7 @@ class FixFilter:
             return None
         return {
             "version": STATE_VERSION,
-            "design": repr(self.design),
+            "design": repr(self._layout),
             "time_s": self.last_time_s,
             "reference": [self.frame.lat_deg, self.frame.lon_deg, self.frame.alt_m],
             "x": [float(v) for v in self.bank.x],
@@ -211,7 +228,7 @@ class FixFilter:
         """Arm a saved state: it is applied at the first fix if it is younger than
         ``max_age_s`` then and that fix lies within ``max_distance_m`` of its estimate.
         Returns False (and arms nothing) for a state of another version or model."""
-        if state.get("version") != STATE_VERSION or state.get("design") != repr(self.design):
+        if state.get("version") != STATE_VERSION or state.get("design") != repr(self._layout):
             return False
         learned = state.get("adaptive")
         if self.adaptive_config is not None and isinstance(learned, dict):
@@ -236,16 +253,16 @@ class FixFilter:
             P = np.array(state["P"], dtype=np.float64)
         except (KeyError, TypeError, ValueError):
             return
-        N = self.design.n_states
+        N = self._layout.n_states
         age = epoch.time_s - t_saved
         if not 0.0 < age <= max_age_s or x.shape != (N,) or P.shape != (N, N):
             return
         frame = LocalFrame(ref[0], ref[1], ref[2])
         e, n, _ = frame.enu_of(epoch.lat_deg, epoch.lon_deg, height)
-        i = self.design.position_index
+        i = self._layout.position_index
         if math.hypot(float(e) - x[i[0]], float(n) - x[i[1]]) > max_distance_m:
             return
-        phi, q = self.bank.design.transition(age)
+        phi, q = self._layout.transition(age)
         self.frame = frame
         self.bank.x = phi @ x
         self.bank.P = phi @ P @ phi.T + q
@@ -264,9 +281,23 @@ class FixFilter:
             if self.last_time_s - epoch.time_s <= self.settings.outage_limit_s:
                 c.out_of_order += 1
                 return self._raw(epoch)
+            if self.tracker_design is not None and not self._time_confirmed(epoch.time_s):
+                c.time_rejects += 1
+                return self._held(epoch)
             c.clock_resets += 1
             self._restart(epoch)
             self.last_time_s = None
+        elif (
+            self.tracker_design is not None
+            and self.last_time_s is not None
+            and epoch.time_s - self.last_time_s > self.settings.outage_limit_s
+            and self.bank.started
+            and not self._time_confirmed(epoch.time_s)
+        ):
+            c.time_rejects += 1  # a jump ahead: held until the next epoch continues from it
+            return self._held(epoch)
+        else:
+            self._pending_time = None
         height = _height_m(epoch)
         if not epoch.has_position:
             if self.last_time_s is not None and self.bank.started:
@@ -306,6 +337,12 @@ class FixFilter:
         gst = None if sig is None else (sig.lon_m, sig.lat_m, sig.alt_m)
         report = self._step(epoch.time_s, z, gst)
         c.filtered += 1
+        if isinstance(self.engine, Tracker):
+            self._count_tracker()
+            x = self.bank.x.tolist()
+            if self._maybe_reanchor(x):
+                x = self.bank.x.tolist()
+            return self._smoothed(epoch, report, x)
         if not report.accepted:
             c.gated += 1
             self._streak += 1
@@ -328,9 +365,39 @@ class FixFilter:
             x = self.bank.x.tolist()
         return self._smoothed(epoch, report, x)
 
+    def _time_confirmed(self, time_s: float) -> bool:
+        """True when ``time_s``, a jump of the time tag, is confirmed: the previous epoch
+        jumped to a time within ``outage_limit_s`` before it (two epochs agree on the new
+        time base). Otherwise ``time_s`` becomes the pending candidate."""
+        pending = self._pending_time
+        if pending is not None and 0.0 < time_s - pending[0] <= self.settings.outage_limit_s:
+            self._pending_time = None
+            return True
+        self._pending_time = (time_s, 1)
+        return False
+
+    def _held(self, epoch: Epoch) -> SmoothedFix:
+        """An epoch whose time tag is not trusted: the last estimate, unmoved, is served."""
+        if self.frame is None or not self.bank.started:
+            return self._raw(epoch)
+        x = self.bank.x.tolist()
+        report = self.bank.last_step if isinstance(self.bank, Tracker) else None
+        if report is None:
+            return self._raw(epoch)
+        return self._smoothed(epoch, report, x)
+
+    def _count_tracker(self) -> None:
+        tc = self.engine.counters  # type: ignore[union-attr]
+        c = self.counters
+        c.downweighted = tc.downweighted_position + tc.downweighted_velocity
+        c.rejected_rows = tc.rejected_position + tc.rejected_velocity
+        c.error_resets = tc.error_resets
+        c.reinits = tc.reinits
+        c.gated = self.bank.rejected
+
     def _step(
         self, time_s: float, z: FloatArray, gst: tuple[float | None, ...] | None
-    ) -> StepReport:
+    ) -> StepReport | TrackerStep:
         dt = 0.0 if self.last_time_s is None else time_s - self.last_time_s
         self.last_time_s = time_s
         r = self.scaler.variances(gst, dt)
@@ -355,8 +422,8 @@ class FixFilter:
         """Move the frame to the estimate when it is too far from it; ``x`` is the state."""
         if self.frame is None or self.settings.reference is not None:
             return False
-        n = self.design.n_per_axis
-        if math.hypot(x[0], x[n]) <= self.settings.reanchor_distance_m:
+        pos0 = self.bank.position_m
+        if math.hypot(float(pos0[0]), float(pos0[1])) <= self.settings.reanchor_distance_m:
             return False
         pos = self.bank.position_m
         lat, lon, alt = self.frame.geodetic_of(float(pos[0]), float(pos[1]), float(pos[2]))
@@ -369,14 +436,27 @@ class FixFilter:
     def _raw(self, epoch: Epoch) -> SmoothedFix:
         return SmoothedFix(epoch, epoch, False, None, None)
 
-    def _smoothed(self, epoch: Epoch, step: StepReport, x: list[float]) -> SmoothedFix:
+    def _smoothed(
+        self, epoch: Epoch, step: StepReport | TrackerStep, x: list[float]
+    ) -> SmoothedFix:
         """The published fix from the state ``x`` (plain floats) and the bank's covariance."""
         assert self.frame is not None
         bank = self.bank
-        n = self.design.n_per_axis
         P = bank.P
-        vel = (x[1], x[n + 1], x[2 * n + 1])
-        lat, lon, alt_hae = self.frame.geodetic_of(x[0], x[n], x[2 * n])
+        if isinstance(bank, Tracker):
+            pos_l = bank.position_m.tolist()
+            vel_l = bank.velocity_mps.tolist()
+            e3 = bank.error_m.tolist()
+            err: tuple[float, float, float] | None = (e3[0], e3[1], e3[2])
+            pi = [int(i) for i in bank.design.position_index]
+        else:
+            n = self.design.n_per_axis
+            pi = [0, n, 2 * n]
+            pos_l = [x[0], x[n], x[2 * n]]
+            vel_l = [x[1], x[n + 1], x[2 * n + 1]]
+            err = (x[2], x[n + 2], x[2 * n + 2]) if self.design.augmented else None
+        vel = (vel_l[0], vel_l[1], vel_l[2])
+        lat, lon, alt_hae = self.frame.geodetic_of(pos_l[0], pos_l[1], pos_l[2])
         vertical = epoch.mode >= FixMode.FIX_3D
         geoid = epoch.geoid_sep_m
         alt_hae_m, alt_msl_m = epoch.alt_hae_m, epoch.alt_msl_m
@@ -408,16 +488,16 @@ class FixFilter:
             epoch.discards,
             epoch.protocol,
         )
-        var_e, var_n, var_u = P.item(0, 0), P.item(n, n), P.item(2 * n, 2 * n)
+        var_e, var_n, var_u = P.item(pi[0], pi[0]), P.item(pi[1], pi[1]), P.item(pi[2], pi[2])
         unc = FixUncertainty(
             sigma_e_m=math.sqrt(var_e),
             sigma_n_m=math.sqrt(var_n),
             sigma_u_m=math.sqrt(var_u) if vertical else None,
-            cov_en_m2=P.item(0, n),
+            cov_en_m2=P.item(pi[0], pi[1]),
         )
         innov = step.innovation.tolist()
         report = FilterReport(
-            error_enu_m=(x[2], x[n + 2], x[2 * n + 2]) if self.design.augmented else None,
+            error_enu_m=err,
             sigma_enu_m=(unc.sigma_e_m, unc.sigma_n_m, math.sqrt(var_u)),
             innovation_enu_m=(innov[0], innov[2], innov[4]),
             nis=step.nis,

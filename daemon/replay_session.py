@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from markovgps.core.errors import EndOfSourceError
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import StepReport
+from markovgps.core.tracker import TrackerStep
 from markovgps.drivers.decoder import DecoderCounters, StreamDecoder
 from markovgps.drivers.epoch import Epoch
 from markovgps.drivers.sources.base import ByteSource, Chunk, EpochSource
@@ -88,6 +89,8 @@ class FilterStep:
     accepted: bool
     restart: bool
     frame: LocalFrame | None
+    #: the robust tracker's forward pass at this step (core/tracker.py), for its RTS
+    forward: TrackerStep | None = None
 
 
 class _StepTap:
@@ -101,15 +104,15 @@ class _StepTap:
     def __init__(
         self,
         fix_filter: FixFilter,
-        on_step: Callable[[float, FloatArray, FloatArray, StepReport, bool], None],
+        on_step: Callable[[float, FloatArray, FloatArray, StepReport | TrackerStep, bool], None],
     ) -> None:
         self._fix_filter = fix_filter
         self._engine = fix_filter.engine
         self._inner = fix_filter.engine.step
         self._on_step = on_step
-        self._engine.step = self  # type: ignore[method-assign]
+        self._engine.step = self  # type: ignore[method-assign,assignment]
 
-    def __call__(self, dt_s: float, z: FloatArray, r: FloatArray) -> StepReport:
+    def __call__(self, dt_s: float, z: FloatArray, r: FloatArray) -> StepReport | TrackerStep:
         fresh = not self._fix_filter.bank.started
         report = self._inner(dt_s, z, r)
         self._on_step(dt_s, z, r, report, fresh)
@@ -195,13 +198,23 @@ class SessionReplay:
                 yield self._row(fix)
 
     def _on_step(
-        self, dt_s: float, z: FloatArray, r: FloatArray, report: StepReport, fresh: bool
+        self,
+        dt_s: float,
+        z: FloatArray,
+        r: FloatArray,
+        report: StepReport | TrackerStep,
+        fresh: bool,
     ) -> None:
         c = self.fix_filter.counters
-        resets = c.quality_resets + c.streak_resets
+        resets = c.quality_resets + c.streak_resets + c.reanchors
         restart = fresh or report.reinitialised or resets != self._resets
         self._resets = resets
-        step = FilterStep(dt_s, z.copy(), r.copy(), report.accepted, restart, self.fix_filter.frame)
+        forward = report if isinstance(report, TrackerStep) else None
+        if forward is not None and forward.error_reset:
+            restart = True
+        step = FilterStep(
+            dt_s, z.copy(), r.copy(), report.accepted, restart, self.fix_filter.frame, forward
+        )
         self.steps.append(step)
 
     def _row(self, fix: SmoothedFix) -> ReplayRow:

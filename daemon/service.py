@@ -47,6 +47,7 @@ from .config import (
     gst_scaler,
     load_daemon_config,
     parse_host_port,
+    tracker_design,
 )
 from .fix_filter import FilterSettings, FixFilter
 from .pipeline import Pipeline
@@ -89,7 +90,8 @@ def make_filter(cfg: Config) -> FixFilter:
             beta_range_per_s=err.adaptive_beta_range_per_s,
             sigma_u_range_m=err.adaptive_sigma_u_range_m,
         )
-    return FixFilter(bank_design(cfg), scaler, filter_settings(cfg), adaptive)
+    tracker = tracker_design(cfg) if adaptive is None else None
+    return FixFilter(bank_design(cfg), scaler, filter_settings(cfg), adaptive, tracker)
 
 
 def state_directory(cfg: Config) -> Path:

@@ -35,7 +35,8 @@ from numpy.typing import NDArray
 from markovgps.core.design import BankDesign
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import gain_schedule, run_schedule
-from markovgps.core.smoother import smooth, smoother_gains
+from markovgps.core.smoother import rts, smooth, smoother_gains
+from markovgps.core.tracker import TrackerDesign
 
 from .replay_session import FilterStep, ReplayRow
 
@@ -74,7 +75,7 @@ def _measurements(steps: Sequence[FilterStep], frame: LocalFrame) -> FloatArray:
     return z
 
 
-def smooth_steps(design: BankDesign, steps: Sequence[FilterStep]) -> SmoothedSteps:
+def smooth_steps(design: BankDesign | TrackerDesign, steps: Sequence[FilterStep]) -> SmoothedSteps:
     """The RTS smoother over every segment of ``steps`` (see the module docstring)."""
     S = len(steps)
     out = np.full((S, 3), math.nan)
@@ -86,6 +87,11 @@ def smooth_steps(design: BankDesign, steps: Sequence[FilterStep]) -> SmoothedSte
         frame = part[0].frame
         if frame is None:
             continue
+        if part[0].forward is not None:
+            _smooth_forward(part, frame, out[seg.start : seg.stop], fwd[seg.start : seg.stop],
+                            sig[seg.start : seg.stop])  # fmt: skip
+            continue
+        assert isinstance(design, BankDesign), "a tracker's steps carry their forward pass"
         z = _measurements(part, frame)
         dt_s = np.array([s.dt_s for s in part], dtype=np.float64)
         r = np.array([s.r for s in part], dtype=np.float64)
@@ -101,8 +107,40 @@ def smooth_steps(design: BankDesign, steps: Sequence[FilterStep]) -> SmoothedSte
     return SmoothedSteps(out, fwd, sig)
 
 
+def _smooth_forward(
+    part: Sequence[FilterStep],
+    frame: LocalFrame,
+    out: FloatArray,
+    fwd: FloatArray,
+    sig: FloatArray,
+) -> None:
+    """RTS over the robust tracker's recorded forward pass (core/tracker.py): its
+    down-weighted and rejected rows are in that pass, so the smoother sees what the filter
+    saw. ``out``/``fwd``/``sig`` (len(part), 3) are filled."""
+    steps = [s.forward for s in part]
+    assert all(s is not None for s in steps)
+    f = [s for s in steps if s is not None]
+    phi = np.array([s.phi for s in f])
+    xs, Ps = rts(phi, np.array([s.x_pred for s in f]), np.array([s.P_pred for s in f]),
+                 np.array([s.x for s in f]), np.array([s.P for s in f]))  # fmt: skip
+    xf = np.array([s.x for s in f])
+    offsets = _position_offsets(part)
+    for target, x in ((out, xs), (fwd, xf)):
+        lat, lon, alt = frame.to_geodetic(x[:, offsets[0]], x[:, offsets[1]], x[:, offsets[2]])
+        target[:] = np.column_stack((lat, lon, alt))
+    var = Ps[:, offsets, offsets]
+    sig[:] = np.sqrt(np.maximum(var, 0.0))
+
+
+def _position_offsets(part: Sequence[FilterStep]) -> list[int]:
+    """The dense position indices of the tracker's state, from its state size per axis."""
+    f = part[0].forward
+    assert f is not None
+    return list(f.position_index)
+
+
 def smooth_rows(
-    design: BankDesign,
+    design: BankDesign | TrackerDesign,
     rows: Sequence[ReplayRow],
     row_steps: Sequence[int | None],
     steps: Sequence[FilterStep],

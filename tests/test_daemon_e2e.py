@@ -138,7 +138,8 @@ def test_sim_daemon_serves_gpspipe_and_stops_on_sigterm(tmp_path: Path) -> None:
         time.sleep(1.5)  # one save interval
         _stop(proc)
     state = json.loads((tmp_path / "state" / "filter-state.json").read_text())
-    assert state["version"] == 1 and len(state["x"]) == 12
+    # the tracker's state: per axis [x, v, a] + the slow error [u, u'] (core/tracker.py)
+    assert state["version"] == 1 and len(state["x"]) == 15 == len(state["P"])
 
 
 def test_bad_configuration_exits_78_naming_file_and_key(tmp_path: Path) -> None:

@@ -1,0 +1,570 @@
+"""The daemon's estimator on real receivers: Doppler-driven motion, a multi-scale error and
+robust, per-row updates.
+
+The model-matched filter of :mod:`.kalman` is optimal when the data follow its model; real
+receivers do not (issue 9): vehicles brake at 8 m/s^2, Doppler solutions have outliers of
+100 m/s, the position error is slow + fast + white + steps + multipath outliers. This module
+is the filter the daemon runs on such data. It stays a linear Kalman filter (so the RTS
+smoother applies to its forward pass, :func:`markovgps.core.smoother.rts`), with three
+changes.
+
+**State per axis** (east, north, up, independent), ``s = [motion | error]``:
+
+* motion, one of
+  - ``static``: ``[x]``, x' = 0 (a surveyed mast: the estimate converges to the
+    correlation-weighted long-term mean);
+  - ``gm-velocity``: ``[x, v]``, v' = -alpha v + w (MODEL.md section 3, the quasi-static
+    antenna);
+  - ``kinematic``: ``[x, v, a]``, the Singer manoeuvre model
+    a' = -a / tau_a + w, E[w w] = 2 sigma_a^2 / tau_a, with ``sigma_a = max_accel / 2``
+    (the vehicle's largest acceleration a 2-sigma event) and ``tau_a`` the duration of a
+    manoeuvre (s). The Doppler velocity measures v: with sigma_v of cm/s-dm/s it pins v at
+    every epoch, so x is propagated by the integral of the Doppler velocity (the
+    position increment given v at both ends is uncertain by a few cm); a real braking or
+    acceleration is a change of ``a`` that the model expects, not an outlier.
+* error (MODEL.md section 2, plus a fast part), each optional:
+  - slow GM2 ``[u, u']``, u'' + 2 beta u' + beta^2 u = w (beta, sigma_u);
+  - fast GM1 ``[g]``, g' = -g / tau_f + w, stationary sigma_f.
+
+Measurement rows per axis: position ``z_p = x + u + g + e_p`` (e_p white, variance r_p),
+velocity ``z_v = v + e_v`` (a Doppler velocity; absent for ``static``).
+
+**Robust per-row updates.** The rows are applied one by one (exact for a diagonal R: the
+sequential scalar updates equal the joint one), velocity before position, each with its
+own normalised innovation ``t = |y| / sqrt(h P h^T + r)``:
+
+* a velocity innovation within ``max_accel * dt`` (what the vehicle can do between two
+  epochs) has full weight; beyond it ``t`` is measured from that margin;
+* Huber weight ``w = 1`` for ``t <= k``, ``w = k / t`` for ``k < t <= t_reject``, 0 beyond
+  (the row is rejected); the row is then applied with ``r / w`` (iteratively reweighted
+  least squares at one iteration). A position row's rejection threshold is measured on
+  ``S + step_sigma^2``, so that a normal error step of the receiver is down-weighted, not
+  discarded, even when the receiver smooths its fixes internally and r_p is centimetres.
+
+**Model-break monitor.** An epoch whose position rows are outlying (``t > k_break`` on any
+axis) is remembered with its innovation. After ``break_epochs`` consecutive outlying epochs
+whose innovations agree with one another (spread within ``confirm_m``: the raw fixes
+confirm each other, so this is no single bad fix):
+
+* if the offset is one the error can make (within 4 sigma of its stationary spread plus a
+  step), the error state restarts from its stationary law and absorbs it (``error_resets``);
+* otherwise the position restarts from the raw fix (``reinits``), velocity kept.
+
+A single absurd fix is rejected and never moves the estimate; a restart takes its position
+only from fixes that the following epochs confirm.
+
+**Innovation matching.** The model is a guess about a receiver nobody calibrated; the
+position innovations say whether it holds. Per axis an exponential average (weight
+``adapt_gain``) of the Huber-clipped normalised square ``min(t, k)^2`` (expectation about 1
+when the model holds) is kept; while it stays above 1 the filter trusts its prediction
+less: for a moving antenna a position random walk q_x (m^2/s, the part of the displacement
+the Doppler velocity does not explain: latency, acceleration within an epoch) is raised,
+for a static one the white variance r_p is scaled up (quantisation, internal smoothing).
+Both fall back as the average drops below 1, never below their configured floor. So the
+filter follows the raw fix where its model is wrong instead of serving worse than it.
+
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ModelError
+from .models import ErrorModel, VehicleModel, error_transition, van_loan, vehicle_transition
+
+FloatArray = NDArray[np.float64]
+
+#: Prior variance of a position nobody knows yet (m^2).
+_DIFFUSE_M2 = 1.0e8
+
+
+class MotionKind(enum.StrEnum):
+    """The motion block of each axis (see the module docstring)."""
+
+    STATIC = "static"
+    GM_VELOCITY = "gm-velocity"
+    KINEMATIC = "kinematic"
+
+
+@dataclass(frozen=True, slots=True)
+class Motion:
+    """The antenna's motion per axis.
+
+    ``velocity`` is used by ``gm-velocity``; ``max_accel_mps2`` (m/s^2) and
+    ``manoeuvre_s`` (tau_a, s) by ``kinematic``; ``max_accel_mps2`` also bounds the
+    velocity change taken at full weight.
+    """
+
+    kind: MotionKind
+    velocity: VehicleModel | None = None
+    max_accel_mps2: float = 8.0
+    manoeuvre_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.kind is MotionKind.GM_VELOCITY and self.velocity is None:
+            raise ModelError("gm-velocity motion needs a velocity model (alpha, sigma_x)")
+        if not (self.max_accel_mps2 > 0.0 and math.isfinite(self.max_accel_mps2)):
+            raise ModelError(f"max_accel_mps2 must be > 0, got {self.max_accel_mps2!r}")
+        if not (self.manoeuvre_s > 0.0 and math.isfinite(self.manoeuvre_s)):
+            raise ModelError(f"manoeuvre_s must be > 0, got {self.manoeuvre_s!r}")
+
+    @property
+    def n_states(self) -> int:
+        """1, 2 or 3 states: [x], [x, v], [x, v, a]."""
+        return {MotionKind.STATIC: 1, MotionKind.GM_VELOCITY: 2, MotionKind.KINEMATIC: 3}[self.kind]
+
+    def transition(self, dt_s: float) -> tuple[FloatArray, FloatArray]:
+        """(Phi, Q) of the motion block over ``dt_s`` (exact)."""
+        if self.kind is MotionKind.STATIC:
+            return np.ones((1, 1)), np.zeros((1, 1))
+        if self.kind is MotionKind.GM_VELOCITY:
+            assert self.velocity is not None
+            return vehicle_transition(self.velocity, dt_s)
+        tau = self.manoeuvre_s
+        sigma_a = 0.5 * self.max_accel_mps2
+        A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0 / tau]])
+        return van_loan(A, 2.0 * sigma_a**2 / tau, dt_s)
+
+    def prior(self) -> FloatArray:
+        """Prior covariance of the motion block (position diffuse)."""
+        n = self.n_states
+        p = np.zeros((n, n))
+        p[0, 0] = _DIFFUSE_M2
+        if self.kind is MotionKind.GM_VELOCITY:
+            assert self.velocity is not None
+            p[1, 1] = self.velocity.sigma_x_mps**2
+        elif self.kind is MotionKind.KINEMATIC:
+            p[1, 1] = 30.0**2  # a road vehicle's speed, before the first Doppler velocity
+            p[2, 2] = (0.5 * self.max_accel_mps2) ** 2
+        return p
+
+
+@dataclass(frozen=True, slots=True)
+class ErrorComponents:
+    """The receiver's position error on one axis: slow GM2 + fast GM1 (+ steps, + white in R).
+
+    ``slow`` None or sigma 0: no GM2 states; ``fast_sigma_m`` 0: no GM1 state.
+    ``step_sigma_m`` is the size of the receiver's error steps (satellite changes), m: it
+    enters the robust test and the model-break monitor, not the state.
+    """
+
+    slow: ErrorModel | None = None
+    fast_tau_s: float = 60.0
+    fast_sigma_m: float = 0.0
+    step_sigma_m: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (self.fast_tau_s > 0.0 and math.isfinite(self.fast_tau_s)):
+            raise ModelError(f"fast_tau_s must be > 0, got {self.fast_tau_s!r}")
+        for name in ("fast_sigma_m", "step_sigma_m"):
+            v = getattr(self, name)
+            if not (v >= 0.0 and math.isfinite(v)):
+                raise ModelError(f"{name} must be >= 0, got {v!r}")
+
+    @property
+    def has_slow(self) -> bool:
+        return self.slow is not None and self.slow.sigma_u_m > 0.0
+
+    @property
+    def has_fast(self) -> bool:
+        return self.fast_sigma_m > 0.0
+
+    @property
+    def n_states(self) -> int:
+        return 2 * self.has_slow + self.has_fast
+
+    @property
+    def variance_m2(self) -> float:
+        """Stationary variance of the modelled error u + g (m^2)."""
+        s = self.slow.sigma_u_m**2 if self.slow is not None and self.has_slow else 0.0
+        return s + self.fast_sigma_m**2
+
+    def transition(self, dt_s: float) -> tuple[FloatArray, FloatArray]:
+        n = self.n_states
+        phi, q = np.zeros((n, n)), np.zeros((n, n))
+        i = 0
+        if self.has_slow:
+            assert self.slow is not None
+            phi[:2, :2], q[:2, :2] = error_transition(self.slow, dt_s)
+            i = 2
+        if self.has_fast:
+            e = math.exp(-dt_s / self.fast_tau_s)
+            phi[i, i] = e
+            q[i, i] = self.fast_sigma_m**2 * -math.expm1(-2.0 * dt_s / self.fast_tau_s)
+        return phi, q
+
+    def prior(self) -> FloatArray:
+        n = self.n_states
+        p = np.zeros((n, n))
+        i = 0
+        if self.has_slow:
+            assert self.slow is not None
+            p[:2, :2] = self.slow.stationary_covariance
+            i = 2
+        if self.has_fast:
+            p[i, i] = self.fast_sigma_m**2
+        return p
+
+
+@dataclass(frozen=True, slots=True)
+class Robustness:
+    """The robust update's constants (dimensionless sigmas, epochs, metres)."""
+
+    huber_k: float = 2.5
+    reject_sigma: float = 8.0
+    break_sigma: float = 4.0
+    break_epochs: int = 3
+    confirm_m: float = 5.0
+    adapt_gain: float = 0.02
+    adapt_rate: float = 0.1
+
+
+@dataclass(frozen=True)
+class TrackerDesign:
+    """Three axes: one motion model and one error model each."""
+
+    motion: tuple[Motion, Motion, Motion]
+    error: tuple[ErrorComponents, ErrorComponents, ErrorComponents]
+    robust: Robustness = field(default_factory=Robustness)
+
+    @property
+    def n_per_axis(self) -> tuple[int, ...]:
+        return tuple(m.n_states + e.n_states for m, e in zip(self.motion, self.error, strict=True))
+
+    @property
+    def offsets(self) -> tuple[int, ...]:
+        """First dense index of each axis."""
+        out, k = [], 0
+        for n in self.n_per_axis:
+            out.append(k)
+            k += n
+        return tuple(out)
+
+    @property
+    def n_states(self) -> int:
+        return sum(self.n_per_axis)
+
+    @property
+    def position_index(self) -> NDArray[np.intp]:
+        return np.array(self.offsets, dtype=np.intp)
+
+    def velocity_index(self, axis: int) -> int | None:
+        return self.offsets[axis] + 1 if self.motion[axis].n_states >= 2 else None
+
+    def error_rows(self, axis: int) -> list[int]:
+        """Dense indices of the error states the position row sees (u and g)."""
+        base = self.offsets[axis] + self.motion[axis].n_states
+        err = self.error[axis]
+        rows = []
+        if err.has_slow:
+            rows.append(base)
+        if err.has_fast:
+            rows.append(base + 2 * err.has_slow)
+        return rows
+
+    def error_slice(self, axis: int) -> slice:
+        base = self.offsets[axis] + self.motion[axis].n_states
+        return slice(base, base + self.error[axis].n_states)
+
+    def transition(self, dt_s: float) -> tuple[FloatArray, FloatArray]:
+        N = self.n_states
+        phi, q = np.zeros((N, N)), np.zeros((N, N))
+        for a, (m, e) in enumerate(zip(self.motion, self.error, strict=True)):
+            o, nm, ne = self.offsets[a], m.n_states, e.n_states
+            phi[o : o + nm, o : o + nm], q[o : o + nm, o : o + nm] = m.transition(dt_s)
+            if ne:
+                s = slice(o + nm, o + nm + ne)
+                phi[s, s], q[s, s] = e.transition(dt_s)
+        return phi, q
+
+    def prior(self, position_m: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+        N = self.n_states
+        x, P = np.zeros(N), np.zeros((N, N))
+        for a, (m, e) in enumerate(zip(self.motion, self.error, strict=True)):
+            o, nm = self.offsets[a], m.n_states
+            P[o : o + nm, o : o + nm] = m.prior()
+            if e.n_states:
+                s = self.error_slice(a)
+                P[s, s] = e.prior()
+            if position_m is not None:
+                x[o] = float(position_m[a])
+        return x, P
+
+
+@dataclass
+class TrackerCounters:
+    """What the robust updates did since start (cumulative, rows or epochs)."""
+
+    downweighted_position: int = 0
+    downweighted_velocity: int = 0
+    rejected_position: int = 0
+    rejected_velocity: int = 0
+    error_resets: int = 0
+    reinits: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class TrackerStep:
+    """What one step did: per row [e pos, e vel, n pos, n vel, u pos, u vel] the
+    innovation y (m, m/s; 0 where absent), its normalised size t and the weight applied
+    (1 full, 0 rejected or absent); ``reinitialised`` True when this step restarted the
+    filter (first fix, outage, model break). ``x_pred``/``P_pred``/``phi`` and the
+    posterior ``x``/``P`` are the forward pass for the RTS smoother (N,), (N, N)."""
+
+    innovation: FloatArray
+    t: FloatArray
+    weight: FloatArray
+    reinitialised: bool
+    error_reset: bool
+    phi: FloatArray
+    x_pred: FloatArray
+    P_pred: FloatArray
+    x: FloatArray
+    P: FloatArray
+    position_index: tuple[int, ...]
+
+    @property
+    def accepted(self) -> bool:
+        """False when every measured position row was rejected."""
+        pos = self.weight[0::2]
+        measured = self.t[0::2] >= 0.0
+        return bool(not measured.any() or (pos[measured] > 0.0).any())
+
+    @property
+    def nis(self) -> float:
+        """Sum of t^2 over the measured rows."""
+        m = self.t >= 0.0
+        return float(np.sum(self.t[m] ** 2))
+
+
+class Tracker:
+    """The online robust filter (see the module docstring); one :meth:`step` per epoch.
+
+    ``outage_limit_s``: a dt longer than this restarts the filter.
+    """
+
+    def __init__(self, design: TrackerDesign, *, outage_limit_s: float = math.inf) -> None:
+        self.design = design
+        self.outage_limit_s = outage_limit_s
+        self.counters = TrackerCounters()
+        self._cache: dict[float, tuple[FloatArray, FloatArray]] = {}
+        self.x, self.P = design.prior()
+        self.started = False
+        self.epochs = 0
+        self.rejected = 0
+        self.last_step: TrackerStep | None = None
+        self.q_pos_m2_per_s = np.zeros(3)
+        self.r_scale = np.ones(3)
+        self._nis_avg = np.ones(3)
+        self._outlying: list[FloatArray] = []
+        self._pos_rows = [
+            [design.offsets[a], *design.error_rows(a)] for a in range(3)
+        ]  # the dense states each position row sums
+
+    # -- state management ------------------------------------------------------------
+    def reset(self, position_m: FloatArray | None = None) -> None:
+        """Restart from the prior."""
+        self.x, self.P = self.design.prior(position_m)
+        self.started = False
+        self._outlying = []
+
+    def shift_position(self, delta_m: FloatArray) -> None:
+        """Add ``delta_m`` (3,) to the position estimates (a change of the frame's origin)."""
+        self.x[self.design.position_index] += delta_m
+
+    def reset_error_state(self) -> None:
+        """The error states back to their stationary law, uncorrelated with the rest."""
+        for a in range(3):
+            s = self.design.error_slice(a)
+            if s.stop == s.start:
+                continue
+            self.x[s] = 0.0
+            self.P[s, :] = 0.0
+            self.P[:, s] = 0.0
+            self.P[s, s] = self.design.error[a].prior()
+
+    def transition(self, dt_s: float) -> tuple[FloatArray, FloatArray]:
+        key = round(dt_s, 6)
+        hit = self._cache.get(key)
+        if hit is None:
+            if len(self._cache) > 64:
+                self._cache.pop(next(iter(self._cache)))
+            hit = self._cache[key] = self.design.transition(key)
+        return hit
+
+    # -- read-outs ---------------------------------------------------------------------
+    @property
+    def position_m(self) -> FloatArray:
+        return self.x[self.design.position_index]
+
+    @property
+    def velocity_mps(self) -> FloatArray:
+        out = np.zeros(3)
+        for a in range(3):
+            i = self.design.velocity_index(a)
+            if i is not None:
+                out[a] = self.x[i]
+        return out
+
+    @property
+    def error_m(self) -> FloatArray:
+        """u + g per axis (3,)."""
+        return np.array([sum(self.x[i] for i in self.design.error_rows(a)) for a in range(3)])
+
+    @property
+    def position_cov_m2(self) -> FloatArray:
+        i = self.design.position_index
+        return self.P[np.ix_(i, i)]
+
+    # -- the step ----------------------------------------------------------------------
+    def step(self, dt_s: float, z: FloatArray, r: FloatArray) -> TrackerStep:
+        """Predict over ``dt_s`` and update with ``z`` (6,), NaN where absent, white
+        variances ``r`` (6,), rows [e pos, e vel, n pos, n vel, u pos, u vel]."""
+        self.epochs += 1
+        restart = not self.started or dt_s > self.outage_limit_s
+        N = self.design.n_states
+        if restart:
+            pos = np.array([0.0 if math.isnan(z[2 * a]) else z[2 * a] for a in range(3)])
+            self.reset(pos)
+            phi = np.eye(N)
+            self.started = True
+        else:
+            phi, q = self.transition(dt_s)
+            self.x = phi @ self.x
+            self.P = phi @ self.P @ phi.T + q
+            for a in range(3):
+                i = self.design.offsets[a]
+                self.P[i, i] += self.q_pos_m2_per_s[a] * dt_s
+        x_pred, P_pred = self.x.copy(), self.P.copy()
+        y_all, t_all, w_all = np.zeros(6), np.full(6, -1.0), np.zeros(6)
+        rb = self.design.robust
+        for a in range(3):
+            vi = self.design.velocity_index(a)
+            if vi is not None and not math.isnan(z[2 * a + 1]):
+                margin = self.design.motion[a].max_accel_mps2 * max(dt_s, 1.0)
+                y, t, w = self._robust_update([vi], z[2 * a + 1], r[2 * a + 1], margin, 0.0)
+                y_all[2 * a + 1], t_all[2 * a + 1], w_all[2 * a + 1] = y, t, w
+                if w == 0.0:
+                    self.counters.rejected_velocity += 1
+                elif w < 1.0:
+                    self.counters.downweighted_velocity += 1
+        step_var = [self.design.error[a].step_sigma_m ** 2 for a in range(3)]
+        measured = [not math.isnan(z[2 * a]) for a in range(3)]
+        # the position rows: tested first against the same prediction, then applied
+        outlying = False
+        for a in range(3):
+            if not measured[a]:
+                continue
+            rows = self._pos_rows[a]
+            r_p = r[2 * a] * self.r_scale[a]
+            y, t, w = self._robust_update(rows, z[2 * a], r_p, 0.0, step_var[a])
+            if not restart:
+                self._adapt(a, min(t, rb.huber_k) ** 2)
+            y_all[2 * a], t_all[2 * a], w_all[2 * a] = y, t, w
+            if w == 0.0:
+                self.counters.rejected_position += 1
+            elif w < 1.0:
+                self.counters.downweighted_position += 1
+            if t > rb.break_sigma and not restart:
+                outlying = True
+        error_reset = False
+        if outlying:
+            self._outlying.append(y_all[0::2].copy())
+            if len(self._outlying) >= rb.break_epochs:
+                action = self._model_break(z, r)
+                error_reset = action == "error"
+                restart = restart or action == "reinit"
+        else:
+            self._outlying = []
+        if not any(measured[a] and w_all[2 * a] > 0.0 for a in range(3)) and any(measured):
+            self.rejected += 1
+        self.P = 0.5 * (self.P + self.P.T)
+        self.last_step = TrackerStep(
+            y_all, t_all, w_all, restart, error_reset, phi, x_pred, P_pred,
+            self.x.copy(), self.P.copy(), self.design.offsets,
+        )  # fmt: skip
+        return self.last_step
+
+    def _adapt(self, axis: int, clipped_t2: float) -> None:
+        """Innovation matching (module docstring): nudge q_x (moving) or r_p's scale (static)."""
+        rb = self.design.robust
+        avg = self._nis_avg[axis] + rb.adapt_gain * (clipped_t2 - self._nis_avg[axis])
+        self._nis_avg[axis] = avg
+        # a dead band: the average of a chi-square(1) over ~1/adapt_gain epochs wanders by
+        # about 0.15 when the model holds; only a clear excess raises the noise
+        excess = avg - 1.5 if avg > 1.5 else min(0.0, avg - 1.0)
+        factor = math.exp(rb.adapt_rate * excess)
+        if self.design.motion[axis].kind is MotionKind.STATIC:
+            self.r_scale[axis] = min(1e4, max(1.0, self.r_scale[axis] * factor))
+        else:
+            q = max(self.q_pos_m2_per_s[axis], 1e-4) * factor
+            self.q_pos_m2_per_s[axis] = 0.0 if q <= 1e-4 else min(100.0, q)
+
+    def _robust_update(
+        self, rows: list[int], z: float, r: float, margin: float, extra_var: float
+    ) -> tuple[float, float, float]:
+        """One scalar row h = sum of the states ``rows``: returns (y, t, weight)."""
+        x, P = self.x, self.P
+        y = z - float(sum(x[i] for i in rows))
+        ph = P[:, rows].sum(axis=1)
+        hph = float(ph[rows].sum())
+        s = hph + r
+        t = max(0.0, abs(y) - margin) / math.sqrt(s)
+        rb = self.design.robust
+        t_reject = max(0.0, abs(y) - margin) / math.sqrt(s + extra_var)
+        if t_reject > rb.reject_sigma:
+            return y, t, 0.0
+        w = 1.0 if t <= rb.huber_k else rb.huber_k / t
+        s_eff = hph + r / w
+        k = ph / s_eff
+        self.x = x + k * y
+        self.P = P - np.outer(k, ph)
+        return y, t, w
+
+    def _model_break(self, z: FloatArray, r: FloatArray) -> str:
+        """Act on ``break_epochs`` outlying epochs: "none" when their fixes disagree (outliers:
+        they stay rejected), "error" for an error reset, "reinit" for a re-init."""
+        rb = self.design.robust
+        recent = np.array(self._outlying[-rb.break_epochs :])
+        self._outlying = []
+        spread = np.nanmax(np.abs(recent - np.nanmean(recent, axis=0)), axis=0)
+        if np.nanmax(spread[:2]) > rb.confirm_m:
+            return "none"
+        offset = np.nan_to_num(np.nanmean(recent, axis=0))
+        plausible = all(
+            abs(offset[a])
+            <= 4.0
+            * math.sqrt(self.design.error[a].variance_m2 + self.design.error[a].step_sigma_m ** 2)
+            for a in range(3)
+        )
+        if plausible:
+            self.reset_error_state()
+            self.counters.error_resets += 1
+            for a in range(3):
+                if not math.isnan(z[2 * a]):
+                    self._plain_update(self._pos_rows[a], z[2 * a], r[2 * a])
+            return "error"
+        # re-init: the position from the raw fix, error at its prior; motion rates kept
+        self.counters.reinits += 1
+        self.reset_error_state()
+        for a in range(3):
+            if math.isnan(z[2 * a]):
+                continue
+            i = self.design.offsets[a]
+            self.x[i] = z[2 * a]
+            self.P[i, :] = 0.0
+            self.P[:, i] = 0.0
+            self.P[i, i] = r[2 * a] + self.design.error[a].variance_m2
+        return "reinit"
+
+    def _plain_update(self, rows: list[int], z: float, r: float) -> None:
+        y = z - float(sum(self.x[i] for i in rows))
+        ph = self.P[:, rows].sum(axis=1)
+        k = ph / (float(ph[rows].sum()) + r)
+        self.x = self.x + k * y
+        self.P = self.P - np.outer(k, ph)

@@ -1,0 +1,98 @@
+"""The robust tracker (core/tracker.py): real vehicle motion is never rejected, one absurd
+fix never moves the estimate, a static antenna smooths without a singular matrix."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from markovgps.core.models import ErrorModel
+from markovgps.core.smoother import rts
+from markovgps.core.tracker import ErrorComponents, Motion, MotionKind, Tracker, TrackerDesign
+
+SIGMA_P_M, SIGMA_V_MPS = 0.5, 0.05
+R = np.array([SIGMA_P_M**2, SIGMA_V_MPS**2] * 3)
+
+
+def _design(kind: MotionKind) -> TrackerDesign:
+    m = Motion(kind)
+    e = ErrorComponents(slow=ErrorModel(0.001, 1.0), fast_sigma_m=0.3, fast_tau_s=60.0)
+    return TrackerDesign((m, m, m), (e, e, e))
+
+
+def _z(pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
+    z = np.empty(6)
+    z[0::2], z[1::2] = pos, vel
+    return z
+
+
+def _braking_drive() -> tuple[np.ndarray, np.ndarray]:
+    """True east position and velocity at 1 Hz: cruise at 20 m/s, brake at 8 m/s^2 to a
+    stop, stand 30 s, accelerate at 4 m/s^2 (piecewise-constant acceleration, exact)."""
+    acc = np.array([0.0] * 20 + [-8.0, -8.0, -4.0] + [0.0] * 30 + [4.0] * 5 + [0.0] * 20)
+    v = np.concatenate([[20.0], 20.0 + np.cumsum(acc)])
+    x = np.concatenate([[0.0], np.cumsum(0.5 * (v[:-1] + v[1:]))])
+    return x, v
+
+
+def test_braking_at_8_mps2_and_accelerating_are_not_rejected() -> None:
+    rng = np.random.default_rng(1)
+    x, v = _braking_drive()
+    tr = Tracker(_design(MotionKind.KINEMATIC))
+    for k in range(len(x)):
+        pos = np.array([x[k], 0.0, 0.0]) + rng.normal(0.0, SIGMA_P_M, 3)
+        vel = np.array([v[k], 0.0, 0.0]) + rng.normal(0.0, SIGMA_V_MPS, 3)
+        step = tr.step(1.0, _z(pos, vel), R)
+        assert step.weight[1] == 1.0, k  # the Doppler velocity always at full weight
+        assert step.weight[0] > 0.0, k  # the position never rejected
+        assert abs(tr.position_m[0] - x[k]) < 5.0 * SIGMA_P_M + 1.5, k
+    assert tr.counters.rejected_position == tr.counters.rejected_velocity == 0
+
+
+def test_one_absurd_fix_or_doppler_does_not_move_the_estimate() -> None:
+    rng = np.random.default_rng(2)
+    tr = Tracker(_design(MotionKind.KINEMATIC))
+    for k in range(60):
+        pos = rng.normal(0.0, SIGMA_P_M, 3)
+        vel = rng.normal(0.0, SIGMA_V_MPS, 3)
+        if k == 40:
+            pos = pos + np.array([5.0e6, -3.0e6, 1.0e4])  # thousands of km off
+        if k == 45:
+            vel = vel + np.array([170.0, 0.0, 0.0])  # a bad Doppler solution
+        before = tr.position_m.copy()
+        tr.step(1.0, _z(pos, vel), R)
+        if k in (40, 45):
+            assert np.all(np.abs(tr.position_m - before) < 0.5), k
+    assert tr.counters.rejected_position == 3 and tr.counters.rejected_velocity == 1
+    assert tr.counters.reinits == 0
+
+
+def test_a_confirmed_jump_restarts_at_once() -> None:
+    """The raw fixes move 200 m and stay: after break_epochs the position follows them."""
+    rng = np.random.default_rng(3)
+    tr = Tracker(_design(MotionKind.KINEMATIC))
+    offset = np.zeros(3)
+    for k in range(80):
+        if k == 50:
+            offset = np.array([200.0, 0.0, 0.0])
+        pos = offset + rng.normal(0.0, SIGMA_P_M, 3)
+        tr.step(1.0, _z(pos, rng.normal(0.0, SIGMA_V_MPS, 3)), R)
+        if k == 50 + tr.design.robust.break_epochs + 1:
+            assert abs(tr.position_m[0] - 200.0) < 5.0
+    assert tr.counters.reinits == 1
+
+
+def test_static_model_smooths_without_a_singular_matrix() -> None:
+    rng = np.random.default_rng(4)
+    tr = Tracker(_design(MotionKind.STATIC))
+    steps = []
+    for _ in range(600):
+        z = _z(rng.normal(0.0, 1.0, 3), np.full(3, np.nan))
+        steps.append(tr.step(1.0, z, R))
+    phi = np.array([s.phi for s in steps])
+    xs, Ps = rts(phi, np.array([s.x_pred for s in steps]), np.array([s.P_pred for s in steps]),
+                 np.array([s.x for s in steps]), np.array([s.P for s in steps]))  # fmt: skip
+    assert np.all(np.isfinite(xs)) and np.all(np.isfinite(Ps))
+    i = tr.design.position_index
+    # a constant position: smoothed the same everywhere, and no less certain than filtered
+    assert np.ptp(xs[:, i[0]]) < 1e-6 + 1e-9 * abs(xs[0, i[0]])
+    assert np.all(Ps[:, i[0], i[0]] <= steps[-1].P[i[0], i[0]] * (1 + 1e-6))
