@@ -8,8 +8,9 @@ field's type saying what the key holds and its metadata how its value is checked
 Resolution (:func:`resolve_config_path`, :func:`load_daemon_config`): ``--config FILE``,
 else :data:`SYSTEM_CONFIG_PATH` when it exists, else the built-in defaults. A file may be
 partial: it is merged over the defaults table by table, key by key (an array replaces the
-default array whole). Naming ``motion.model`` without ``alpha_per_s``/``sigma_x_mps`` takes
-that model's values (:data:`MOTION_PRESETS`). Command-line flags go over the file
+default array whole). Naming ``motion.model`` takes that model's values
+(:data:`MOTION_PRESETS`); an explicit ``alpha_per_s``/``sigma_x_mps`` that contradicts them
+is an error (``model = "custom"`` takes them as given). Command-line flags go over the file
 (:func:`apply_overrides`).
 
 Validation reports every problem at once: :class:`ConfigInvalidError` (a
@@ -25,13 +26,14 @@ from __future__ import annotations
 import argparse
 import enum
 import ipaddress
+import math
 import os
 import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import tomli_w
 
@@ -55,12 +57,16 @@ from markovgps.daemon.toml_schema import (
 )
 from markovgps.drivers.sources import uri as device_uris
 
+if TYPE_CHECKING:
+    from markovgps.core.tracker import TrackerDesign
+
 __all__ = [  # the API the daemon and the CLI use; the problem types are re-exported
     "AXES",
     "BUILT_IN",
     "COMMAND_LINE",
     "DEFAULTS",
     "EX_CONFIG",
+    "GM2_CORRELATION_TIME_PER_BETA",
     "MOTION_PRESETS",
     "SYSTEM_CONFIG_PATH",
     "Config",
@@ -98,6 +104,7 @@ __all__ = [  # the API the daemon and the CLI use; the problem types are re-expo
     "parse_config",
     "parse_host_port",
     "resolve_config_path",
+    "tracker_design",
     "vehicle_model",
     "white_sigmas",
     "with_error_models",
@@ -194,11 +201,13 @@ def is_loopback(host: str) -> bool:
 
 
 class MotionModel(enum.StrEnum):
-    """The antenna's motion: a preset of :class:`MotionConfig`'s alpha and sigma_x."""
+    """The antenna's motion: a preset of :class:`MotionConfig`'s alpha and sigma_x, or
+    ``custom``: the ``alpha_per_s`` and ``sigma_x_mps`` the file gives."""
 
     STATIC = "static"
     QUASI_STATIC = "quasi-static"
     VEHICLE = "vehicle"
+    CUSTOM = "custom"
 
 
 class FrameReference(enum.StrEnum):
@@ -282,11 +291,24 @@ class FrameConfig:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class MotionConfig:
-    """``[motion]``: the vehicle model of MODEL.md section 3 (the same on every axis)."""
+    """``[motion]``: the vehicle model of MODEL.md section 3 (the same on every axis).
+
+    A named preset (:data:`MOTION_PRESETS`) fixes ``alpha_per_s`` and ``sigma_x_mps``: an
+    explicit key that contradicts it is an error, so that editing the name always takes
+    effect. Other values need ``model = "custom"``, which a table that gives them without
+    naming a model gets.
+    """
 
     model: MotionModel = MotionModel.QUASI_STATIC
     alpha_per_s: float = field(default=0.05, metadata=checks(_POSITIVE))
     sigma_x_mps: float = field(default=0.03, metadata=checks(_NON_NEGATIVE))
+
+
+#: The largest acceleration or braking of a road vehicle, m/s^2 (issue 9: 4 m/s^2
+#: accelerating, 8 m/s^2 braking): the tracker's manoeuvre (Singer) noise is
+#: sigma_a = MAX_ACCEL / 2 and a Doppler velocity that changes by no more than MAX_ACCEL * dt
+#: is taken at full weight (core/tracker.py).
+MAX_ACCEL_MPS2 = 8.0
 
 
 #: The alpha (1/s) and sigma_x (m/s) of each motion model.
@@ -312,12 +334,49 @@ class MeasurementConfig:
     gst_reference_time_s: float = field(default=600.0, metadata=checks(_POSITIVE))
 
 
+#: The correlation time of a GM2 error, in units of 1/beta: its autocorrelation falls to 1/e
+#: at tau* = 2.146/beta (MODEL.md section 2).
+GM2_CORRELATION_TIME_PER_BETA = 2.146
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ErrorAxisConfig:
-    """``[filter.error.<axis>]``: the second-order Gauss-Markov error (MODEL.md section 2)."""
+    """``[filter.error.<axis>]``: the receiver's position error on one axis, as components.
+
+    * slow, always present: the second-order Gauss-Markov process of MODEL.md section 2,
+      rate ``beta_per_s`` (1/s) and standard deviation ``sigma_u_m`` (m); autocovariance
+      ``sigma_u^2 exp(-beta t) (1 + beta t)``;
+    * fast, optional: a first-order Gauss-Markov process of correlation time ``fast_tau_s``
+      (s) and standard deviation ``fast_sigma_m`` (m); autocovariance
+      ``fast_sigma^2 exp(-t / fast_tau)``. Both keys or neither; ``fast_tau_s`` shorter
+      than the slow part's correlation time ``2.146 / beta``;
+    * steps, optional: occasional jumps of the error (a satellite-set change), of 1-sigma
+      size ``step_sigma_m`` (m) every ``step_interval_s`` (s) on average. As a random walk
+      the steps diffuse at ``step_sigma^2 / step_interval`` (m^2/s); ``step_sigma_m`` alone
+      is the size a normal step has (for the white-noise floor or a robust update).
+      ``step_interval_s`` needs ``step_sigma_m``.
+
+    The white noise on top of these is ``[measurement] sigma_p_m``.
+    """
 
     beta_per_s: float = field(default=0.01, metadata=checks(_POSITIVE))
     sigma_u_m: float = field(default=1.5, metadata=checks(_NON_NEGATIVE))
+    fast_tau_s: float | None = field(default=None, metadata=checks(_POSITIVE))
+    fast_sigma_m: float | None = field(default=None, metadata=checks(_NON_NEGATIVE))
+    step_sigma_m: float | None = field(default=None, metadata=checks(_NON_NEGATIVE))
+    step_interval_s: float | None = field(default=None, metadata=checks(_POSITIVE))
+
+    @property
+    def has_fast(self) -> bool:
+        """True when the fast first-order component is configured (both of its keys)."""
+        return self.fast_tau_s is not None and self.fast_sigma_m is not None
+
+    @property
+    def step_diffusion_m2_per_s(self) -> float | None:
+        """``step_sigma_m^2 / step_interval_s``, m^2/s: the steps as a random walk (or None)."""
+        if self.step_sigma_m is None or self.step_interval_s is None:
+            return None
+        return self.step_sigma_m**2 / self.step_interval_s
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -410,12 +469,41 @@ DEFAULTS = Config()
 # -- presets --
 
 
+_MOTION_VALUES = ("alpha_per_s", "sigma_x_mps")
+
+
 def _motion_preset(cls: Any, given: Mapping[str, object], fallback: Any) -> Any:
-    """A ``[motion]`` table naming its model falls back to that model's alpha and sigma."""
-    model = given.get("model") if cls is MotionConfig else None
+    """A ``[motion]`` table naming a preset falls back to that model's alpha and sigma; one
+    that gives alpha or sigma without naming a model is ``custom``."""
+    if cls is not MotionConfig:
+        return fallback
+    model = given.get("model")
     if isinstance(model, str) and model in tuple(MotionModel):
-        return MOTION_PRESETS[MotionModel(model)]
+        return MOTION_PRESETS.get(MotionModel(model), replace(fallback, model=MotionModel(model)))
+    if model is None and any(name in given for name in _MOTION_VALUES):
+        return replace(fallback, model=MotionModel.CUSTOM)
     return fallback
+
+
+def _check_motion(given: object, motion: MotionConfig, out: Problems) -> None:
+    """A named preset's explicit alpha/sigma must be the preset's; ``custom`` needs both."""
+    if not isinstance(given, Mapping) or "model" not in given:
+        return
+    preset = MOTION_PRESETS.get(motion.model)
+    for name in _MOTION_VALUES:
+        value = getattr(motion, name)
+        if preset is None:
+            if name not in given:
+                out.add(f"motion.{name}", 'a value (required with model = "custom")', "no value")
+            continue
+        wanted = getattr(preset, name)
+        if name in given and not math.isclose(value, wanted, rel_tol=1e-9, abs_tol=1e-12):
+            out.add(
+                f"motion.{name}",
+                f'{wanted:g} (the value of model = "{motion.model}"), or no {name} key; '
+                f'set model = "custom" to use another value',
+                describe(given[name]),
+            )
 
 
 # -- checks across keys --
@@ -443,8 +531,43 @@ def _check_listeners(
                 )
 
 
+def _check_error_components(error: ErrorConfig, out: Problems) -> None:
+    """The optional error components of each axis: whole, and separable from the slow part."""
+    for axis, comp in zip(AXES, error.axes, strict=True):
+        key = f"filter.error.{axis}"
+        if any(p.key.startswith(key + ".") for p in out.items):
+            continue  # a key of this axis is invalid already (and kept its fallback)
+        if (comp.fast_tau_s is None) != (comp.fast_sigma_m is None):
+            given, missing = (
+                ("fast_tau_s", "fast_sigma_m")
+                if comp.fast_sigma_m is None
+                else ("fast_sigma_m", "fast_tau_s")
+            )
+            out.add(
+                f"{key}.{missing}",
+                f"a value (the fast component needs both fast_tau_s and fast_sigma_m; "
+                f"{key}.{given} is set)",
+                "no value",
+            )
+        slow_s = GM2_CORRELATION_TIME_PER_BETA / comp.beta_per_s
+        if comp.fast_tau_s is not None and comp.fast_tau_s >= slow_s:
+            out.add(
+                f"{key}.fast_tau_s",
+                f"a correlation time shorter than the slow part's 2.146/beta_per_s = "
+                f"{slow_s:g} s (else fast and slow components cannot be told apart)",
+                describe(comp.fast_tau_s),
+            )
+        if comp.step_interval_s is not None and comp.step_sigma_m is None:
+            out.add(
+                f"{key}.step_sigma_m",
+                f"a value (the steps' size is needed with {key}.step_interval_s)",
+                "no value",
+            )
+
+
 def _check_across(cfg: Config, out: Problems) -> None:
     _check_listeners(cfg.listen, out)
+    _check_error_components(cfg.filter.error, out)
     frame = cfg.frame
     if frame.reference is FrameReference.FIXED:
         for name in ("lat_deg", "lon_deg", "alt_m"):
@@ -486,6 +609,8 @@ def parse_config(tables: Mapping[str, Any], file: str = BUILT_IN) -> Config:
     """
     out = Problems(file)
     cfg: Config = build(Config, tables, DEFAULTS, out, preset=_motion_preset)
+    if not any(p.key.startswith("motion.") for p in out.items):
+        _check_motion(tables.get("motion"), cfg.motion, out)
     _check_across(cfg, out)
     out.raise_if_any()
     return replace(cfg, loaded_from=file)
@@ -625,8 +750,13 @@ def load_daemon_config(
 
 
 def config_tables(cfg: Config) -> dict[str, Any]:
-    """``cfg`` as TOML tables: every key that has a value (unset optional keys are left out)."""
-    return tables_of(cfg)
+    """``cfg`` as TOML tables: every key that has a value (unset optional keys are left out),
+    except a preset motion model's alpha and sigma, which the model's name alone gives."""
+    tables = tables_of(cfg)
+    if cfg.motion.model in MOTION_PRESETS:
+        for name in _MOTION_VALUES:
+            del tables["motion"][name]
+    return tables
 
 
 def with_error_models(
@@ -666,6 +796,37 @@ def bank_design(cfg: Config) -> BankDesign:
     vehicle = vehicle_model(cfg)
     axes = tuple(AxisDesign(vehicle, error) for error in error_models(cfg))
     return BankDesign(axes, cfg.measurement.velocity)
+
+
+def tracker_design(cfg: Config) -> TrackerDesign:
+    """The daemon's robust filter (core/tracker.py) for ``cfg``: motion ``static`` (or
+    sigma_x = 0) holds the position; ``vehicle`` and ``quasi-static`` (the default) are the
+    Singer manoeuvre model driven by the Doppler velocity, which finds out by itself
+    whether the antenna stands still (its Doppler velocity says so) or drives; ``custom``
+    is the GM velocity of alpha, sigma_x. The error per axis: the slow GM2, the fast GM1
+    when configured, the step size (default 1 m, a satellite change of a 1-3 m receiver)."""
+    from markovgps.core.tracker import ErrorComponents, Motion, MotionKind, TrackerDesign
+
+    m = cfg.motion
+    if m.model is MotionModel.STATIC or m.sigma_x_mps == 0.0:
+        motion = Motion(MotionKind.STATIC, max_accel_mps2=MAX_ACCEL_MPS2)
+    elif m.model in (MotionModel.VEHICLE, MotionModel.QUASI_STATIC):
+        motion = Motion(MotionKind.KINEMATIC, max_accel_mps2=MAX_ACCEL_MPS2)
+    else:
+        motion = Motion(MotionKind.GM_VELOCITY, vehicle_model(cfg), MAX_ACCEL_MPS2)
+    # vertically a road vehicle accelerates far less (grade changes, bumps): an eighth
+    vertical = replace(motion, max_accel_mps2=MAX_ACCEL_MPS2 / 8.0)
+    errors = []
+    for axis in cfg.filter.error.axes:
+        errors.append(
+            ErrorComponents(
+                slow=ErrorModel(axis.beta_per_s, axis.sigma_u_m),
+                fast_tau_s=axis.fast_tau_s if axis.fast_tau_s is not None else 60.0,
+                fast_sigma_m=(axis.fast_sigma_m or 0.0) if axis.has_fast else 0.0,
+                step_sigma_m=axis.step_sigma_m if axis.step_sigma_m is not None else 1.0,
+            )
+        )
+    return TrackerDesign((motion, motion, vertical), (errors[0], errors[1], errors[2]))
 
 
 def white_sigmas(cfg: Config) -> tuple[tuple[float, ...], tuple[float, ...]]:

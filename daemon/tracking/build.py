@@ -8,7 +8,7 @@ an offline run gives exactly the fixes the daemon would serve.
 from __future__ import annotations
 
 from markovgps.core.adaptive import AdaptiveConfig
-from markovgps.daemon.config import Config, bank_design, gst_scaler
+from markovgps.daemon.config import Config, bank_design, gst_scaler, tracker_design
 from markovgps.daemon.tracking.fix_filter import FilterSettings, FixFilter
 
 
@@ -43,4 +43,5 @@ def filter_from_config(cfg: Config) -> FixFilter:
             beta_range_per_s=err.adaptive_beta_range_per_s,
             sigma_u_range_m=err.adaptive_sigma_u_range_m,
         )
-    return FixFilter(bank_design(cfg), scaler, filter_settings(cfg), adaptive)
+    tracker = tracker_design(cfg) if adaptive is None else None
+    return FixFilter(bank_design(cfg), scaler, filter_settings(cfg), adaptive, tracker)

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from markovgps.core.confidence import principal_variances_en
 from markovgps.core.frames import LocalFrame
+from markovgps.core.tracker import TrackerStep
 from markovgps.drivers.epoch import Epoch
 
 FloatArray = NDArray[np.float64]
@@ -91,3 +92,5 @@ class FilterStep:
     accepted: bool
     restart: bool
     frame: LocalFrame | None
+    #: the robust tracker's forward pass at this step (core/tracker.py), for its RTS
+    forward: TrackerStep | None = None
