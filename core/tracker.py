@@ -22,6 +22,14 @@ changes.
     every epoch, so x is propagated by the integral of the Doppler velocity (the
     position increment given v at both ends is uncertain by a few cm); a real braking or
     acceleration is a change of ``a`` that the model expects, not an outlier.
+  **Standing still** (``kinematic`` only): when the horizontal Doppler speed is within
+  ``still_sigma`` (3) sigma_v at both ends of an interval, the antenna stood still over
+  it, and the interval is a zero-velocity step, x_k = x_{k-1}, v_k ~ N(0, bound^2), a_k
+  from its stationary law (Phi = diag(1, 0, 0)). A parked car or a mast then averages
+  its fixes like the ``static`` model (the Singer acceleration of max_accel / 2 over
+  every second would random-walk the position by ~0.15 m a step), and the first
+  interval whose end is moving is an ordinary Singer step, so a start is no outlier. The
+  vertical axis follows the horizontal detector (NMEA gives no climb rate).
 * error (MODEL.md section 2, plus a fast part), each optional:
   - slow GM2 ``[u, u']``, u'' + 2 beta u' + beta^2 u = w (beta, sigma_u);
   - fast GM1 ``[g]``, g' = -g / tau_f + w, stationary sigma_f.
@@ -59,7 +67,8 @@ position innovations say whether it holds. Per axis an exponential average (weig
 when the model holds) is kept; while it stays above 1 the filter trusts its prediction
 less: for a moving antenna a position random walk q_x (m^2/s, the part of the displacement
 the Doppler velocity does not explain: latency, acceleration within an epoch) is raised,
-for a static one the white variance r_p is scaled up (quantisation, internal smoothing).
+for a static one (or one standing still over the interval) the white variance r_p is
+scaled up (quantisation, internal smoothing).
 Both fall back as the average drops below 1, never below their configured floor. So the
 filter follows the raw fix where its model is wrong instead of serving worse than it.
 
@@ -118,8 +127,17 @@ class Motion:
         """1, 2 or 3 states: [x], [x, v], [x, v, a]."""
         return {MotionKind.STATIC: 1, MotionKind.GM_VELOCITY: 2, MotionKind.KINEMATIC: 3}[self.kind]
 
-    def transition(self, dt_s: float) -> tuple[FloatArray, FloatArray]:
-        """(Phi, Q) of the motion block over ``dt_s`` (exact)."""
+    def transition(
+        self, dt_s: float, still_mps: float | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """(Phi, Q) of the motion block over ``dt_s`` (exact).
+
+        ``still_mps``: the antenna stood still at both ends of the interval, its speed
+        within ``still_mps`` (m/s). A ``kinematic`` block then takes the zero-velocity
+        step: x_k = x_{k-1} (no displacement), v_k ~ N(0, still_mps^2) and a_k ~ its
+        stationary law N(0, sigma_a^2), independent of the past:
+        Phi = diag(1, 0, 0), Q = diag(0, still_mps^2, sigma_a^2).
+        """
         if self.kind is MotionKind.STATIC:
             return np.ones((1, 1)), np.zeros((1, 1))
         if self.kind is MotionKind.GM_VELOCITY:
@@ -127,6 +145,8 @@ class Motion:
             return vehicle_transition(self.velocity, dt_s)
         tau = self.manoeuvre_s
         sigma_a = 0.5 * self.max_accel_mps2
+        if still_mps is not None:
+            return np.diag([1.0, 0.0, 0.0]), np.diag([0.0, still_mps**2, sigma_a**2])
         A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0 / tau]])
         return van_loan(A, 2.0 * sigma_a**2 / tau, dt_s)
 
@@ -222,6 +242,7 @@ class Robustness:
     confirm_m: float = 5.0
     adapt_gain: float = 0.02
     adapt_rate: float = 0.1
+    still_sigma: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -271,12 +292,17 @@ class TrackerDesign:
         base = self.offsets[axis] + self.motion[axis].n_states
         return slice(base, base + self.error[axis].n_states)
 
-    def transition(self, dt_s: float) -> tuple[FloatArray, FloatArray]:
+    def transition(
+        self, dt_s: float, still_mps: float | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """(Phi, Q) over ``dt_s`` (N x N, block-diagonal per axis); ``still_mps`` as in
+        :meth:`Motion.transition` (all three axes: an antenna that stands still
+        horizontally does not climb either)."""
         N = self.n_states
         phi, q = np.zeros((N, N)), np.zeros((N, N))
         for a, (m, e) in enumerate(zip(self.motion, self.error, strict=True)):
             o, nm, ne = self.offsets[a], m.n_states, e.n_states
-            phi[o : o + nm, o : o + nm], q[o : o + nm, o : o + nm] = m.transition(dt_s)
+            phi[o : o + nm, o : o + nm], q[o : o + nm, o : o + nm] = m.transition(dt_s, still_mps)
             if ne:
                 s = slice(o + nm, o + nm + ne)
                 phi[s, s], q[s, s] = e.transition(dt_s)
@@ -306,6 +332,7 @@ class TrackerCounters:
     rejected_velocity: int = 0
     error_resets: int = 0
     reinits: int = 0
+    still_epochs: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -352,7 +379,8 @@ class Tracker:
         self.design = design
         self.outage_limit_s = outage_limit_s
         self.counters = TrackerCounters()
-        self._cache: dict[float, tuple[FloatArray, FloatArray]] = {}
+        self._cache: dict[tuple[float, float | None], tuple[FloatArray, FloatArray]] = {}
+        self._prev_vh: tuple[float, float] | None = None  # (speed, still bound) m/s
         self.x, self.P = design.prior()
         self.started = False
         self.epochs = 0
@@ -396,14 +424,31 @@ class Tracker:
             self.P[:, s] = 0.0
             self.P[s, s] = self.design.error[a].prior()
 
-    def transition(self, dt_s: float) -> tuple[FloatArray, FloatArray]:
-        key = round(dt_s, 6)
+    def transition(
+        self, dt_s: float, still_mps: float | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        key = (round(dt_s, 6), None if still_mps is None else round(still_mps, 3))
         hit = self._cache.get(key)
         if hit is None:
             if len(self._cache) > 64:
                 self._cache.pop(next(iter(self._cache)))
-            hit = self._cache[key] = self.design.transition(key)
+            hit = self._cache[key] = self.design.transition(*key)
         return hit
+
+    def _still_bound(self, z: FloatArray, r: FloatArray) -> float | None:
+        """The stillness detector: the bound ``still_sigma`` x the Doppler's sigma (m/s)
+        when the horizontal Doppler speed is within it at this epoch and at the previous
+        one, else None. Both ends of the interval standing still, the antenna cannot have
+        accelerated by more than about twice the bound over it."""
+        prev, self._prev_vh = self._prev_vh, None
+        if math.isnan(z[1]) or math.isnan(z[3]):
+            return None
+        bound = self.design.robust.still_sigma * math.sqrt(max(r[1], r[3]))
+        speed = math.hypot(z[1], z[3])
+        self._prev_vh = (speed, bound)
+        if prev is None or speed > bound or prev[0] > prev[1]:
+            return None
+        return max(bound, prev[1])
 
     # -- read-outs ---------------------------------------------------------------------
     @property
@@ -436,18 +481,22 @@ class Tracker:
         self.epochs += 1
         restart = not self.started or dt_s > self.outage_limit_s
         N = self.design.n_states
+        still = self._still_bound(z, r)
         if restart:
             pos = np.array([0.0 if math.isnan(z[2 * a]) else z[2 * a] for a in range(3)])
             self.reset(pos)
             phi = np.eye(N)
             self.started = True
         else:
-            phi, q = self.transition(dt_s)
+            phi, q = self.transition(dt_s, still)
             self.x = phi @ self.x
             self.P = phi @ self.P @ phi.T + q
-            for a in range(3):
-                i = self.design.offsets[a]
-                self.P[i, i] += self.q_pos_m2_per_s[a] * dt_s
+            if still is not None:
+                self.counters.still_epochs += 1
+            else:  # standing still, there is no displacement for q_x to stand for
+                for a in range(3):
+                    i = self.design.offsets[a]
+                    self.P[i, i] += self.q_pos_m2_per_s[a] * dt_s
         x_pred, P_pred = self.x.copy(), self.P.copy()
         y_all, t_all, w_all = np.zeros(6), np.full(6, -1.0), np.zeros(6)
         rb = self.design.robust
@@ -472,7 +521,7 @@ class Tracker:
             r_p = r[2 * a] * self.r_scale[a]
             y, t, w = self._robust_update(rows, z[2 * a], r_p, 0.0, step_var[a])
             if not restart:
-                self._adapt(a, min(t, rb.huber_k) ** 2)
+                self._adapt(a, min(t, rb.huber_k) ** 2, still is not None)
             y_all[2 * a], t_all[2 * a], w_all[2 * a] = y, t, w
             if w == 0.0:
                 self.counters.rejected_position += 1
@@ -498,8 +547,9 @@ class Tracker:
         )  # fmt: skip
         return self.last_step
 
-    def _adapt(self, axis: int, clipped_t2: float) -> None:
-        """Innovation matching (module docstring): nudge q_x (moving) or r_p's scale (static)."""
+    def _adapt(self, axis: int, clipped_t2: float, still: bool) -> None:
+        """Innovation matching (module docstring): nudge q_x (moving) or r_p's scale (static,
+        or standing ``still`` over this interval)."""
         rb = self.design.robust
         avg = self._nis_avg[axis] + rb.adapt_gain * (clipped_t2 - self._nis_avg[axis])
         self._nis_avg[axis] = avg
@@ -507,7 +557,7 @@ class Tracker:
         # about 0.15 when the model holds; only a clear excess raises the noise
         excess = avg - 1.5 if avg > 1.5 else min(0.0, avg - 1.0)
         factor = math.exp(rb.adapt_rate * excess)
-        if self.design.motion[axis].kind is MotionKind.STATIC:
+        if still or self.design.motion[axis].kind is MotionKind.STATIC:
             self.r_scale[axis] = min(1e4, max(1.0, self.r_scale[axis] * factor))
         else:
             q = max(self.q_pos_m2_per_s[axis], 1e-4) * factor

@@ -13,6 +13,10 @@ import enum
 import math
 from dataclasses import dataclass
 
+#: Below this speed (m/s) a speed without a track is taken as standing still: it is zero
+#: within the resolution of NMEA RMC speeds (0.1 knot, 0.051 m/s).
+STILL_SPEED_MPS = 0.05
+
 
 def track_deg(east_mps: float, north_mps: float) -> float:
     """Course over ground, degrees clockwise from true north in [0, 360), of a velocity."""
@@ -146,4 +150,9 @@ class Epoch:
         if self.speed_mps is not None and self.track_deg is not None:
             t = math.radians(self.track_deg)
             e, n = self.speed_mps * math.sin(t), self.speed_mps * math.cos(t)
+        elif self.speed_mps is not None and abs(self.speed_mps) < STILL_SPEED_MPS:
+            # a standing receiver often leaves the track empty: a speed of (near) zero is
+            # still a measurement of both horizontal components (a speed without a track
+            # above it measures |v| only, and is left out)
+            e = n = 0.0
         return e, n, math.nan if self.climb_mps is None else self.climb_mps

@@ -96,3 +96,21 @@ def test_static_model_smooths_without_a_singular_matrix() -> None:
     # a constant position: smoothed the same everywhere, and no less certain than filtered
     assert np.ptp(xs[:, i[0]]) < 1e-6 + 1e-9 * abs(xs[0, i[0]])
     assert np.all(Ps[:, i[0], i[0]] <= steps[-1].P[i[0], i[0]] * (1 + 1e-6))
+
+
+def test_standing_still_on_doppler_holds_the_position_like_the_static_model() -> None:
+    """A moving-antenna tracker whose Doppler says "still" (within 3 sigma_v at both ends of
+    each interval) takes zero-velocity steps: its position covariance is the static model's,
+    which a Singer acceleration of max_accel/2 at every epoch would not allow."""
+    rng = np.random.default_rng(5)
+    moving, static = Tracker(_design(MotionKind.KINEMATIC)), Tracker(_design(MotionKind.STATIC))
+    for _ in range(300):
+        pos = rng.normal(0.0, 1.0, 3)
+        # a Doppler at a third of its configured sigma: never beyond the 3-sigma bound
+        moving.step(1.0, _z(pos, rng.normal(0.0, SIGMA_V_MPS / 3.0, 3)), R)
+        static.step(1.0, _z(pos, np.full(3, np.nan)), R)
+    assert moving.counters.still_epochs == 299
+    p_moving = np.diag(moving.position_cov_m2)
+    p_static = np.diag(static.position_cov_m2)
+    np.testing.assert_allclose(p_moving, p_static, rtol=1e-6)
+    np.testing.assert_allclose(moving.position_m, static.position_m, atol=1e-6)

@@ -79,6 +79,14 @@ def _epoch(t: float, **kw: object) -> Epoch:
     return Epoch(**base)  # type: ignore[arg-type]
 
 
+def test_a_zero_speed_without_a_track_measures_the_horizontal_velocity() -> None:
+    """RMC of a standing receiver: speed 0.0, track empty. Both horizontal components are
+    then 0 (to the speed's resolution); a speed above it without a track gives no row."""
+    assert _epoch(0.0, track_deg=None).velocity_enu_mps()[:2] == (0.0, 0.0)
+    e, n, _ = _epoch(0.0, speed_mps=2.0, track_deg=None).velocity_enu_mps()
+    assert math.isnan(e) and math.isnan(n)
+
+
 def test_2d_fix_does_not_feed_the_held_altitude() -> None:
     ff = _filter()
     for k in range(100):

@@ -155,9 +155,11 @@ def test_smoothing_a_long_simulated_session_beats_filtering(
     filtered = _rms_errors(objects, "")
     smoothed = _rms_errors(objects, "smooth_")
     assert smoothed[0] < 0.9 * filtered[0] < 0.9 * raw[0]
-    # vertically the sim gives no Doppler (RMC has no climb): the tracker gains little there,
-    # and must never be worse than raw; smoothing never worse than filtering
-    assert smoothed[1] <= filtered[1] <= 1.05 * raw[1]
+    # vertically the sim gives no Doppler (RMC has no climb) and the antenna stands still:
+    # neither output may be worse than raw. (Smoothed <= filtered holds in expectation only:
+    # a still antenna's smoothed error is one draw of the final estimate's error, shared by
+    # every epoch, sigma ~1 m here, against a filtered error averaged over the session.)
+    assert max(smoothed[1], filtered[1]) <= 1.05 * raw[1]
     # the summary's running figures agree with these
     for name, figures in (("raw", raw), ("filtered", filtered), ("smoothed", smoothed)):
         shown = [float(v) for v in summary[f"{name}_error_rms_m (horizontal vertical)"].split()]
