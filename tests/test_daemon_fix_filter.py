@@ -99,6 +99,19 @@ def test_2d_fix_does_not_feed_the_held_altitude() -> None:
     assert out.uncertainty is not None and out.uncertainty.sigma_u_m is None
 
 
+def test_a_3d_fix_without_a_height_is_served_without_one() -> None:
+    """An empty GGA altitude in a 3-D fix (the f9k drive has one): no vertical row, and the
+    served height is empty like the receiver's, never the frame origin's 0 m."""
+    ff = _filter()
+    for k in range(10):
+        ff.process(_epoch(1000.0 + k))
+    out = ff.process(_epoch(1010.0, alt_hae_m=None))
+    assert out.filtered and out.epoch.height_m is None
+    assert out.uncertainty is not None and out.uncertainty.sigma_u_m is None
+    first = _filter().process(_epoch(0.0, alt_hae_m=None))  # nor as the very first fix
+    assert first.epoch.height_m is None
+
+
 def test_rtk_passes_through_and_quality_change_resets_error_state() -> None:
     ff = _filter()
     for k in range(50):

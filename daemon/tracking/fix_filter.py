@@ -431,7 +431,9 @@ class FixFilter:
             err = (x[2], x[n + 2], x[2 * n + 2]) if self.design.augmented else None
         vel = (vel_l[0], vel_l[1], vel_l[2])
         lat, lon, alt_hae = self.frame.geodetic_of(pos_l[0], pos_l[1], pos_l[2])
-        vertical = epoch.mode >= FixMode.FIX_3D
+        # a 3-D fix without a height (an empty GGA altitude) has fed no vertical row: its
+        # served height stays empty like the receiver's, not the frame's unmeasured origin
+        vertical = epoch.mode >= FixMode.FIX_3D and epoch.height_m is not None
         geoid = epoch.geoid_sep_m
         alt_hae_m, alt_msl_m = epoch.alt_hae_m, epoch.alt_msl_m
         if vertical:
