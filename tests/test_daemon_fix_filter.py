@@ -9,6 +9,9 @@ import numpy as np
 
 from markovgps.core.frames import LocalFrame
 from markovgps.core.measurement import GstScaler
+from markovgps.daemon.config import DEFAULTS
+from markovgps.daemon.service.gpsd_json import markovgps_object
+from markovgps.daemon.tracking.build import filter_from_config
 from markovgps.daemon.tracking.fix_filter import FilterSettings, FixFilter
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
@@ -200,3 +203,50 @@ def test_self_calibration_learns_from_a_wrong_prior_and_persists() -> None:
     again = FixFilter(wrong, scaler, FilterSettings(), AdaptiveConfig())
     assert again.restore(state, max_age_s=3600.0, max_distance_m=50.0)
     assert again.learned is not None and again.learned.in_use == learned.in_use
+
+
+def test_a_bad_time_tag_or_an_absurd_fix_never_moves_the_served_fix() -> None:
+    """The default (robust) filter on a standing receiver; planted: an RMC year "99" (the
+    time 27 years back, and 73 ahead), a clock step back beyond outage_limit_s, a fix 4000
+    km off, and after a real 60 s outage a second fix 4000 km off. The served position never
+    moves by more than the fixes' own noise would move it, the planted epochs are counted,
+    and the filter restarts after the outage from the fixes that confirm each other."""
+    ff = filter_from_config(DEFAULTS)
+    limit = ff.settings.outage_limit_s
+    rng = np.random.default_rng(11)
+    year_s = 365.25 * 86400.0
+    t0 = 1.7e9
+    planted = {
+        60: {"time_s": t0 + 60 - 27 * year_s},
+        62: {"time_s": t0 + 62 + 73 * year_s},
+        64: {"time_s": t0 + 64 - 3 * limit},
+        66: {"lat_deg": 10.0},
+        131: {"lat_deg": 10.0},  # the second fix after the outage (70-129 missing)
+    }
+    served = []
+    for k in [*range(70), *range(130, 160)]:
+        fields = {
+            "lat_deg": 48.0 + float(rng.normal(0.0, 1.0)) / 111e3,
+            "lon_deg": 11.0 + float(rng.normal(0.0, 1.0)) / 74e3,
+        } | planted.get(k, {})
+        out = ff.process(_epoch(fields.pop("time_s", t0 + k), **fields))
+        served.append((k, out))
+    frame = LocalFrame(48.0, 11.0, 500.0)
+    for k, out in served:
+        e, n, _ = frame.to_enu(out.epoch.lat_deg, out.epoch.lon_deg, 500.0)
+        assert math.hypot(float(e), float(n)) < 5.0, k  # 4000 km never served
+    c = ff.counters
+    assert c.time_rejects >= 3 and c.clock_resets == 0 and c.reinits == 0
+    before = {k: out for k, out in served}
+    for k in (60, 62, 64, 66):  # held or rejected: the estimate of the epoch before
+        a, b = before[k - 1].epoch, before[k].epoch
+        moved = (
+            frame.to_enu(b.lat_deg, b.lon_deg, 500.0)[0]
+            - frame.to_enu(a.lat_deg, a.lon_deg, 500.0)[0]
+        )
+        assert abs(float(moved)) < 0.5, k
+    assert before[159].filtered  # restarted after the outage, from confirmed fixes
+    report = before[159].report
+    assert report is not None
+    obj = markovgps_object(report, raw=before[159].raw)
+    assert obj["nTimeRej"] == c.time_rejects and obj["nReject"] == c.rejected_rows >= 1

@@ -46,6 +46,12 @@ nis      real    normalised innovation squared of this epoch (%.3f)
 gated    bool    this epoch's measurement was rejected by the innovation gate
 nGated   int     epochs rejected by the gate since start
 nEpochs  int     epochs seen by the filter since start
+nDownwt  int     robust filter: measurement rows down-weighted (Huber) since start
+nReject  int     robust filter: measurement rows rejected since start
+nErrRst  int     robust filter: model breaks that restarted the error state
+nReinit  int     robust filter: model breaks that re-initialised the position from the fixes
+nTimeRej int     robust filter: epochs held because their time tag jumped unconfirmed
+nStill   int     robust filter: intervals taken as standing still (zero-velocity steps)
 ======== ======= ==========================================================================
 
 libgps (C), Python's ``gps`` module, gpspipe, cgps and gpsdclient skip classes they do not
@@ -113,7 +119,7 @@ _DEVICE_DECIMALS = {"cycle": 2, "mincycle": 2}
 _WATCH_ORDER = "class enable json nmea raw scaled timing split24 pps device".split()  # noqa: SIM905
 _EXT_ORDER = (  # noqa: SIM905
     "class device time mode rawLat rawLon rawAlt errE errN errU sigE sigN sigU innovE "
-    "innovN innovU nis gated nGated nEpochs"
+    "innovN innovU nis gated nGated nEpochs nDownwt nReject nErrRst nReinit nTimeRej nStill"
 ).split()
 _EXT_DECIMALS = {"rawLat": 9, "rawLon": 9, "rawAlt": 4} | dict.fromkeys(_EXT_ORDER[7:17], 3)
 
@@ -682,4 +688,13 @@ def markovgps_object(
     obj.update(
         nis=report.nis, gated=report.gated, nGated=report.gated_epochs, nEpochs=report.epochs
     )
+    robust = {
+        "nDownwt": report.downweighted_rows,
+        "nReject": report.rejected_rows,
+        "nErrRst": report.error_resets,
+        "nReinit": report.reinits,
+        "nTimeRej": report.time_rejects,
+        "nStill": report.still_epochs,
+    }
+    obj.update({k: v for k, v in robust.items() if v is not None})
     return obj

@@ -111,6 +111,7 @@ class FilterCounters:
     rejected_rows: int = 0
     error_resets: int = 0
     reinits: int = 0
+    still_epochs: int = 0
     restored: bool = False
 
 
@@ -155,7 +156,8 @@ class FixFilter:
         #: Called with every Kalman step as it was fed to the engine (``replay --smooth``).
         self.on_step: Callable[[FilterStep], None] | None = None
         self._resets_at_step = 0
-        self._pending_time: tuple[float, int] | None = None  # (time_s, epochs confirming)
+        # the epoch whose time tag jumped, awaiting confirmation: (time_s, east/north m)
+        self._pending_time: tuple[float, tuple[float, float] | None] | None = None
 
     @property
     def bank(self) -> KalmanBank | Tracker:
@@ -243,7 +245,7 @@ class FixFilter:
             if self.last_time_s - epoch.time_s <= self.settings.outage_limit_s:
                 c.out_of_order += 1
                 return self._raw(epoch)
-            if self.tracker_design is not None and not self._time_confirmed(epoch.time_s):
+            if self.tracker_design is not None and not self._time_confirmed(epoch):
                 c.time_rejects += 1
                 return self._held(epoch)
             c.clock_resets += 1
@@ -254,7 +256,7 @@ class FixFilter:
             and self.last_time_s is not None
             and epoch.time_s - self.last_time_s > self.settings.outage_limit_s
             and self.bank.started
-            and not self._time_confirmed(epoch.time_s)
+            and not self._time_confirmed(epoch)
         ):
             c.time_rejects += 1  # a jump ahead: held until the next epoch continues from it
             return self._held(epoch)
@@ -327,16 +329,35 @@ class FixFilter:
             x = self.bank.x.tolist()
         return self._smoothed(epoch, report, x)
 
-    def _time_confirmed(self, time_s: float) -> bool:
-        """True when ``time_s``, a jump of the time tag, is confirmed: the previous epoch
-        jumped to a time within ``outage_limit_s`` before it (two epochs agree on the new
-        time base). Otherwise ``time_s`` becomes the pending candidate."""
-        pending = self._pending_time
-        if pending is not None and 0.0 < time_s - pending[0] <= self.settings.outage_limit_s:
-            self._pending_time = None
-            return True
-        self._pending_time = (time_s, 1)
+    def _time_confirmed(self, epoch: Epoch) -> bool:
+        """True when ``epoch``, whose time tag jumped (an outage, a clock step, a bad date),
+        is confirmed by the one before it: that epoch jumped to a time within
+        ``outage_limit_s`` before this one (two epochs agree on the new time base) and, when
+        both have positions, lies within ``confirm_m`` plus the distance the Doppler speed
+        covers in between (two fixes agree on the new position: the filter restarts from a
+        confirmed fix, never from the first one it sees). Otherwise ``epoch`` becomes the
+        pending candidate (and is held)."""
+        assert epoch.time_s is not None
+        pending, self._pending_time = self._pending_time, None
+        here = self._horizontal_m(epoch)
+        if pending is not None and 0.0 < epoch.time_s - pending[0] <= self.settings.outage_limit_s:
+            there = pending[1]
+            if here is None or there is None:
+                return True
+            assert self.tracker_design is not None
+            dt = epoch.time_s - pending[0]
+            allowed = self.tracker_design.robust.confirm_m + (epoch.speed_mps or 0.0) * dt
+            if math.hypot(here[0] - there[0], here[1] - there[1]) <= allowed:
+                return True
+        self._pending_time = (epoch.time_s, here)
         return False
+
+    def _horizontal_m(self, epoch: Epoch) -> tuple[float, float] | None:
+        """The epoch's east/north in the current frame (m), None without a position/frame."""
+        if self.frame is None or epoch.lat_deg is None or epoch.lon_deg is None:
+            return None
+        e, n, _ = self.frame.enu_of(epoch.lat_deg, epoch.lon_deg, epoch.height_m or 0.0)
+        return float(e), float(n)
 
     def _held(self, epoch: Epoch) -> SmoothedFix:
         """An epoch whose time tag is not trusted: the last estimate, unmoved, is served."""
@@ -355,6 +376,7 @@ class FixFilter:
         c.rejected_rows = tc.rejected_position + tc.rejected_velocity
         c.error_resets = tc.error_resets
         c.reinits = tc.reinits
+        c.still_epochs = tc.still_epochs
         c.gated = self.bank.rejected
 
     def _step(
@@ -472,6 +494,8 @@ class FixFilter:
             cov_en_m2=P.item(pi[0], pi[1]),
         )
         innov = step.innovation.tolist()
+        c = self.counters
+        robust = isinstance(bank, Tracker)
         report = FilterReport(
             error_enu_m=err,
             sigma_enu_m=(unc.sigma_e_m, unc.sigma_n_m, math.sqrt(var_u)),
@@ -480,5 +504,11 @@ class FixFilter:
             gated=not step.accepted,
             gated_epochs=bank.rejected,
             epochs=bank.epochs,
+            downweighted_rows=c.downweighted if robust else None,
+            rejected_rows=c.rejected_rows if robust else None,
+            error_resets=c.error_resets if robust else None,
+            reinits=c.reinits if robust else None,
+            time_rejects=c.time_rejects if robust else None,
+            still_epochs=c.still_epochs if robust else None,
         )
         return SmoothedFix(smoothed, epoch, True, unc, report)
