@@ -369,6 +369,54 @@ class TrackerStep:
         return float(np.sum(self.t[m] ** 2))
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class TrackerForward:
+    """The RTS smoother's share of one :class:`TrackerStep`, kept per axis block.
+
+    The state is block-diagonal per axis: the transition is, every measurement row sums
+    states of one axis, and the restarts and resets act per axis, so the covariance never
+    couples the axes. A 24 h forward pass at 1 Hz therefore keeps, per epoch, only the
+    blocks: ``packed`` holds, axis after axis, [x_pred (n), x (n), P_pred (n*n), P (n*n)]
+    with n = ``sizes[axis]``; ``phi`` (N, N) is the tracker's cached transition (shared,
+    not copied). ``error_reset``/``reinitialised`` as in :class:`TrackerStep`.
+    """
+
+    phi: FloatArray
+    packed: FloatArray
+    sizes: tuple[int, ...]
+    error_reset: bool
+    reinitialised: bool
+
+    @classmethod
+    def of(cls, step: TrackerStep, sizes: tuple[int, ...]) -> TrackerForward:
+        parts: list[FloatArray] = []
+        o = 0
+        for n in sizes:
+            s = slice(o, o + n)
+            parts += [step.x_pred[s], step.x[s], step.P_pred[s, s].ravel(), step.P[s, s].ravel()]
+            o += n
+        return cls(step.phi, np.concatenate(parts), sizes, step.error_reset, step.reinitialised)
+
+    @property
+    def position_index(self) -> tuple[int, ...]:
+        """The dense index of each axis's position (its block's first state)."""
+        return tuple(int(v) for v in np.cumsum((0, *self.sizes[:-1])))
+
+    def axis(self, axis: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(phi (n, n), x_pred (n,), x (n,), P_pred (n, n), P (n, n)) of ``axis``'s block."""
+        start = sum(2 * n + 2 * n * n for n in self.sizes[:axis])
+        n = self.sizes[axis]
+        o = self.position_index[axis]
+        v = self.packed[start : start + 2 * n + 2 * n * n]
+        return (
+            self.phi[o : o + n, o : o + n],
+            v[:n],
+            v[n : 2 * n],
+            v[2 * n : 2 * n + n * n].reshape(n, n),
+            v[2 * n + n * n :].reshape(n, n),
+        )
+
+
 class Tracker:
     """The online robust filter (see the module docstring); one :meth:`step` per epoch.
 

@@ -7,7 +7,14 @@ import numpy as np
 
 from markovgps.core.models import ErrorModel
 from markovgps.core.smoother import rts
-from markovgps.core.tracker import ErrorComponents, Motion, MotionKind, Tracker, TrackerDesign
+from markovgps.core.tracker import (
+    ErrorComponents,
+    Motion,
+    MotionKind,
+    Tracker,
+    TrackerDesign,
+    TrackerForward,
+)
 
 SIGMA_P_M, SIGMA_V_MPS = 0.5, 0.05
 R = np.array([SIGMA_P_M**2, SIGMA_V_MPS**2] * 3)
@@ -114,3 +121,35 @@ def test_standing_still_on_doppler_holds_the_position_like_the_static_model() ->
     p_static = np.diag(static.position_cov_m2)
     np.testing.assert_allclose(p_moving, p_static, rtol=1e-6)
     np.testing.assert_allclose(moving.position_m, static.position_m, atol=1e-6)
+
+
+def test_the_forward_pass_kept_per_axis_block_smooths_as_the_full_one() -> None:
+    """The state never couples the axes (per-axis transition, rows and resets): the
+    covariance stays block-diagonal through manoeuvres, outliers and a model break, and
+    RTS per axis block over the compact forward pass equals RTS over the full one."""
+    rng = np.random.default_rng(6)
+    x, v = _braking_drive()
+    tr = Tracker(_design(MotionKind.KINEMATIC))
+    steps = []
+    for k in range(len(x)):
+        pos = np.array([x[k], -0.5 * x[k], 0.0]) + rng.normal(0.0, SIGMA_P_M, 3)
+        vel = np.array([v[k], -0.5 * v[k], 0.0]) + rng.normal(0.0, SIGMA_V_MPS, 3)
+        if k == 30:
+            pos[1] += 80.0  # an outlier on one axis
+        if k >= 60:
+            pos[0] += 40.0  # a jump that the next epochs confirm
+        steps.append(tr.step(1.0, _z(pos, vel), R))
+    sizes = tr.design.n_per_axis
+    mask = np.zeros((tr.design.n_states,) * 2, dtype=bool)
+    for o, n in zip(tr.design.offsets, sizes, strict=True):
+        mask[o : o + n, o : o + n] = True
+    assert all(np.all(s.P[~mask] == 0.0) and np.all(s.P_pred[~mask] == 0.0) for s in steps)
+    full_x, full_P = rts(*(np.array([getattr(s, m) for s in steps])
+                           for m in ("phi", "x_pred", "P_pred", "x", "P")))  # fmt: skip
+    compact = [TrackerForward.of(s, sizes) for s in steps]
+    for a, o in enumerate(tr.design.offsets):
+        phi, xp, xf, Pp, Pf = (np.array(m) for m in zip(*(c.axis(a) for c in compact), strict=True))
+        xs, Ps = rts(phi, xp, Pp, xf, Pf)
+        n = sizes[a]
+        np.testing.assert_allclose(xs, full_x[:, o : o + n], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(Ps, full_P[:, o : o + n, o : o + n], rtol=1e-7, atol=1e-9)

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from markovgps.core.confidence import principal_variances_en
 from markovgps.core.frames import LocalFrame
-from markovgps.core.tracker import TrackerStep
+from markovgps.core.tracker import TrackerForward
 from markovgps.drivers.epoch import Epoch
 
 FloatArray = NDArray[np.float64]
@@ -101,5 +101,6 @@ class FilterStep:
     accepted: bool
     restart: bool
     frame: LocalFrame | None
-    #: the robust tracker's forward pass at this step (core/tracker.py), for its RTS
-    forward: TrackerStep | None = None
+    #: the robust tracker's forward pass at this step, per axis block (core/tracker.py),
+    #: for its RTS
+    forward: TrackerForward | None = None

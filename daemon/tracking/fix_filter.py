@@ -58,7 +58,7 @@ from markovgps.core.errors import ModelError
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import KalmanBank, StepReport
 from markovgps.core.measurement import GstScaler
-from markovgps.core.tracker import Tracker, TrackerDesign, TrackerStep
+from markovgps.core.tracker import Tracker, TrackerDesign, TrackerForward, TrackerStep
 from markovgps.daemon.tracking.fix import FilterReport, FilterStep, FixUncertainty, SmoothedFix
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus, track_deg
 
@@ -392,7 +392,9 @@ class FixFilter:
             resets = c.quality_resets + c.streak_resets + c.reanchors
             restart = fresh or report.reinitialised or resets != self._resets_at_step
             self._resets_at_step = resets
-            forward = report if isinstance(report, TrackerStep) else None
+            forward = None
+            if isinstance(report, TrackerStep) and isinstance(self.bank, Tracker):
+                forward = TrackerForward.of(report, self.bank.design.n_per_axis)
             if forward is not None and forward.error_reset:
                 restart = True
             self.on_step(

@@ -118,25 +118,19 @@ def _smooth_forward(
     down-weighted and rejected rows are in that pass, so the smoother sees what the filter
     saw. ``out``/``fwd``/``sig`` (len(part), 3) are filled."""
     steps = [s.forward for s in part]
-    assert all(s is not None for s in steps)
     f = [s for s in steps if s is not None]
-    phi = np.array([s.phi for s in f])
-    xs, Ps = rts(phi, np.array([s.x_pred for s in f]), np.array([s.P_pred for s in f]),
-                 np.array([s.x for s in f]), np.array([s.P for s in f]))  # fmt: skip
-    xf = np.array([s.x for s in f])
-    offsets = _position_offsets(part)
-    for target, x in ((out, xs), (fwd, xf)):
-        lat, lon, alt = frame.to_geodetic(x[:, offsets[0]], x[:, offsets[1]], x[:, offsets[2]])
+    assert len(f) == len(steps)
+    pos_s, pos_f, var_s = (np.empty((len(f), 3)) for _ in range(3))
+    for a in range(3):  # the state is block-diagonal per axis: one small RTS per axis
+        blocks = [s.axis(a) for s in f]
+        phi, x_pred, x_filt, P_pred, P_filt = (np.array(m) for m in zip(*blocks, strict=True))
+        xs, Ps = rts(phi, x_pred, P_pred, x_filt, P_filt)
+        pos_s[:, a], pos_f[:, a], var_s[:, a] = xs[:, 0], x_filt[:, 0], Ps[:, 0, 0]
+        del blocks, phi, x_pred, x_filt, P_pred, P_filt, xs, Ps
+    for target, x in ((out, pos_s), (fwd, pos_f)):
+        lat, lon, alt = frame.to_geodetic(x[:, 0], x[:, 1], x[:, 2])
         target[:] = np.column_stack((lat, lon, alt))
-    var = Ps[:, offsets, offsets]
-    sig[:] = np.sqrt(np.maximum(var, 0.0))
-
-
-def _position_offsets(part: Sequence[FilterStep]) -> list[int]:
-    """The dense position indices of the tracker's state, from its state size per axis."""
-    f = part[0].forward
-    assert f is not None
-    return list(f.position_index)
+    sig[:] = np.sqrt(np.maximum(var_s, 0.0))
 
 
 def smooth_rows(
