@@ -376,9 +376,10 @@ class TrackerForward:
     The state is block-diagonal per axis: the transition is, every measurement row sums
     states of one axis, and the restarts and resets act per axis, so the covariance never
     couples the axes. A 24 h forward pass at 1 Hz therefore keeps, per epoch, only the
-    blocks: ``packed`` holds, axis after axis, [x_pred (n), x (n), P_pred (n*n), P (n*n)]
-    with n = ``sizes[axis]``; ``phi`` (N, N) is the tracker's cached transition (shared,
-    not copied). ``error_reset``/``reinitialised`` as in :class:`TrackerStep`.
+    blocks: ``packed`` holds, axis after axis, [x_pred (n), x (n), P_pred, P] with n =
+    ``sizes[axis]`` and each covariance as its upper triangle (n (n + 1) / 2, row-major);
+    ``phi`` (N, N) is the tracker's cached transition (shared, not copied).
+    ``error_reset``/``reinitialised`` as in :class:`TrackerStep`.
     """
 
     phi: FloatArray
@@ -393,7 +394,8 @@ class TrackerForward:
         o = 0
         for n in sizes:
             s = slice(o, o + n)
-            parts += [step.x_pred[s], step.x[s], step.P_pred[s, s].ravel(), step.P[s, s].ravel()]
+            iu = np.triu_indices(n)
+            parts += [step.x_pred[s], step.x[s], step.P_pred[s, s][iu], step.P[s, s][iu]]
             o += n
         return cls(step.phi, np.concatenate(parts), sizes, step.error_reset, step.reinitialised)
 
@@ -404,17 +406,27 @@ class TrackerForward:
 
     def axis(self, axis: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
         """(phi (n, n), x_pred (n,), x (n,), P_pred (n, n), P (n, n)) of ``axis``'s block."""
-        start = sum(2 * n + 2 * n * n for n in self.sizes[:axis])
+        start = sum(2 * n + n * (n + 1) for n in self.sizes[:axis])
         n = self.sizes[axis]
+        m = n * (n + 1) // 2
         o = self.position_index[axis]
-        v = self.packed[start : start + 2 * n + 2 * n * n]
+        v = self.packed[start : start + 2 * n + 2 * m]
         return (
             self.phi[o : o + n, o : o + n],
             v[:n],
             v[n : 2 * n],
-            v[2 * n : 2 * n + n * n].reshape(n, n),
-            v[2 * n + n * n :].reshape(n, n),
+            _symmetric(v[2 * n : 2 * n + m], n),
+            _symmetric(v[2 * n + m :], n),
         )
+
+
+def _symmetric(upper: FloatArray, n: int) -> FloatArray:
+    """The (n, n) symmetric matrix of its row-major upper triangle ``upper``."""
+    out = np.empty((n, n))
+    iu = np.triu_indices(n)
+    out[iu] = upper
+    out.T[iu] = upper
+    return out
 
 
 class Tracker:
