@@ -6,7 +6,10 @@ receivers do not (issue 9): vehicles brake at 8 m/s^2, Doppler solutions have ou
 100 m/s, the position error is slow + fast + white + steps + multipath outliers. This module
 is the filter the daemon runs on such data. It stays a linear Kalman filter (so the RTS
 smoother applies to its forward pass, :func:`markovgps.core.smoother.rts`), with three
-changes.
+changes. (Which engine serves when, this one or the Kalman bank: the module docstring of
+``markovgps.daemon.tracking.fix_filter``.) Its discretisations are the models' own: the
+GM velocity and the slow GM2 by the closed forms of :mod:`.models`, the Singer block by
+its Van Loan exponential (:func:`.models.van_loan`), the fast GM1 by exp(-dt/tau).
 
 **State per axis** (east, north, up, independent), ``s = [motion | error]``:
 
@@ -441,6 +444,7 @@ class Tracker:
         self.counters = TrackerCounters()
         self._cache: dict[tuple[float, float | None], tuple[FloatArray, FloatArray]] = {}
         self._prev_vh: tuple[float, float] | None = None  # (speed, still bound) m/s
+        self._has_kinematic = any(m.kind is MotionKind.KINEMATIC for m in design.motion)
         self.x, self.P = design.prior()
         self.started = False
         self.epochs = 0
@@ -552,7 +556,7 @@ class Tracker:
             self.x = phi @ self.x
             self.P = phi @ self.P @ phi.T + q
             if still is not None:
-                self.counters.still_epochs += 1
+                self.counters.still_epochs += self._has_kinematic
             else:  # standing still, there is no displacement for q_x to stand for
                 for a in range(3):
                     i = self.design.offsets[a]

@@ -1,7 +1,26 @@
 """The online filter as the daemon runs it: epochs in, smoothed fixes out.
 
-:class:`FixFilter` owns the local frame, the Kalman bank and the policies
-around it. Per epoch it turns the receiver's fix into the bank's measurement
+:class:`FixFilter` owns the local frame, the estimator and the policies
+around it.
+
+**Two engines**, chosen once from the configuration (tracking/build.py):
+
+* the robust tracker (core/tracker.py) serves whenever the error model is
+  configured or calibrated (``filter.error.source`` other than ``"adaptive"``):
+  the default. Real receivers do not follow any one model (vehicles brake at
+  8 m/s^2, Doppler and position outliers, error steps, standing still), so it is
+  driven by the Doppler velocity, updates each row robustly (Huber), detects
+  standing still and model breaks, and confirms a restart by two agreeing fixes;
+  its per-row counters go into the MARKOVGPS report.
+* the Kalman bank (core/kalman.py, MODEL.md) serves the self-calibrating path
+  (``source = "adaptive"``, core/adaptive.py: its learned models, their swaps and
+  the saved learning state are defined on the bank's augmented state) and any
+  caller that builds a FixFilter without a tracker design, such as the
+  model-matched simulation studies, where the bank is the exact optimum and the
+  gate (``gate_probability``, ``reject_streak_reset``) is its outlier policy.
+
+Both take the same measurement rows and R, and both record their forward pass
+for ``replay --smooth``. Per epoch it turns the receiver's fix into the bank's measurement
 (east/north/up position and velocity in a local frame), steps the filter and
 returns a :class:`SmoothedFix`: the epoch with the filter's position and
 velocity in place of the receiver's, the covariance, and the filter's own
