@@ -99,6 +99,18 @@ class ErrorModel:
         b = self.beta_per_s
         return np.array([[0.0, 1.0], [-b * b, -2.0 * b]])
 
+    def mean_variance_m2(self, span_s: float) -> float:
+        """Variance of the error's time average over ``span_s`` (m^2):
+        (2 / T^2) int_0^T (T - tau) R(tau) dtau = sigma_u^2 2 I / x^2 with x = beta T and
+        I = x A0 + (x - 1) A1 - A2, A_n = int_0^x s^n e^-s ds; sigma_u^2 at T = 0, about
+        4 sigma_u^2 / (beta T) for beta T >> 1 (it shrinks only as T / tau grows)."""
+        x = self.beta_per_s * span_s
+        if x < 1e-3:
+            return self.sigma_u_m**2 * (1.0 - x * x / 12.0)  # rho = 1 - s^2/2 + O(s^3)
+        e = math.exp(-x)
+        a0, a1, a2 = 1.0 - e, 1.0 - e * (1.0 + x), 2.0 - e * (x * x + 2.0 * x + 2.0)
+        return self.sigma_u_m**2 * 2.0 * (x * a0 + (x - 1.0) * a1 - a2) / (x * x)
+
     def autocorrelation(self, tau_s: FloatArray) -> FloatArray:
         """R(tau) = sigma_u^2 exp(-beta |tau|) (1 + beta |tau|) (m^2), MODEL.md section 2."""
         bt = self.beta_per_s * np.abs(tau_s)

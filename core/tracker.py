@@ -454,6 +454,8 @@ class Tracker:
         self.r_scale = np.ones(3)
         self._nis_avg = np.ones(3)
         self._outlying: list[FloatArray] = []
+        self._span_s = 0.0  # time since the last restart (s)
+        self._stepped = np.zeros(3, dtype=bool)  # axes whose error state restarted since
         self._pos_rows = [
             [design.offsets[a], *design.error_rows(a)] for a in range(3)
         ]  # the dense states each position row sums
@@ -464,6 +466,8 @@ class Tracker:
         self.x, self.P = self.design.prior(position_m)
         self.started = False
         self._outlying = []
+        self._span_s = 0.0
+        self._stepped = np.zeros(3, dtype=bool)
 
     def start_from(self, x: FloatArray, P: FloatArray) -> None:
         """Take (``x`` (N,), ``P`` (N, N)) as the prior of the next epoch, which then only
@@ -553,6 +557,7 @@ class Tracker:
             self.started = True
         else:
             phi, q = self.transition(dt_s, still)
+            self._span_s += dt_s
             self.x = phi @ self.x
             self.P = phi @ self.P @ phi.T + q
             if still is not None:
@@ -611,6 +616,23 @@ class Tracker:
         )  # fmt: skip
         return self.last_step
 
+    @property
+    def reported_position_var_m2(self) -> FloatArray:
+        """The position's variance per axis (3,) as served: P's diagonal, except that a
+        static axis whose error state restarted (an error step) reports at least the
+        variance of the slow error's time average over the span since the filter started
+        (:meth:`ErrorModel.mean_variance_m2`). Each restart draws u afresh, independent of
+        the past, so in P every step counts as a new, independent sample of the error, and
+        after n steps the position's variance is about sigma_u^2 / n: far below what
+        averaging a slowly correlated error can give. The floor bounds what is claimed, not
+        the gain (raising P itself would make the estimate follow the raw fixes)."""
+        out = np.diag(self.position_cov_m2).copy()
+        for a in np.flatnonzero(self._stepped):
+            err = self.design.error[a]
+            if self.design.motion[a].kind is MotionKind.STATIC and err.slow is not None:
+                out[a] = max(out[a], err.slow.mean_variance_m2(self._span_s))
+        return out
+
     def _adapt(self, axis: int, clipped_t2: float, still: bool) -> None:
         """Innovation matching (module docstring): nudge q_x (moving) or r_p's scale (static,
         or standing ``still`` over this interval)."""
@@ -666,6 +688,7 @@ class Tracker:
         )
         if plausible:
             self.reset_error_state()
+            self._stepped[:] = True
             self.counters.error_resets += 1
             for a in range(3):
                 if not math.isnan(z[2 * a]):

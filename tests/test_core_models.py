@@ -115,3 +115,17 @@ def test_bad_dt_raises() -> None:
         error_transition(ErrorModel(0.1, 1.0), 0.0)
     with pytest.raises(ModelError):
         vehicle_transition(VehicleModel(0.1, 1.0), math.inf)
+
+
+@pytest.mark.parametrize("span_s", [0.5, 10.0, 1000.0, 21600.0, 1.0e6])
+def test_variance_of_the_time_average_matches_its_integral(span_s: float) -> None:
+    """(2 / T^2) int_0^T (T - tau) R(tau) dtau by the trapezoid rule on 2e5 intervals
+    (error ~ T^2/n^2 relative, below 1e-8); for beta T = x >> 1 it is sigma^2 2 (2x - 3) / x^2
+    (about 4 sigma^2 / (beta T)) up to terms in e^-x."""
+    model = ErrorModel(1.0e-3, 1.5)
+    tau = np.linspace(0.0, span_s, 200_001)
+    oracle = 2.0 / span_s**2 * np.trapezoid((span_s - tau) * model.autocorrelation(tau), tau)
+    assert model.mean_variance_m2(span_s) == pytest.approx(oracle, rel=1e-7)
+    if span_s >= 1.0e6:
+        x = 1.0e-3 * span_s
+        assert model.mean_variance_m2(span_s) == pytest.approx(1.5**2 * 2 * (2 * x - 3) / x**2)

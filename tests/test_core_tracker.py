@@ -153,3 +153,24 @@ def test_the_forward_pass_kept_per_axis_block_smooths_as_the_full_one() -> None:
         n = sizes[a]
         np.testing.assert_allclose(xs, full_x[:, o : o + n], rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(Ps, full_P[:, o : o + n, o : o + n], rtol=1e-7, atol=1e-9)
+
+
+def test_error_steps_never_make_a_static_sigma_collapse() -> None:
+    """A static antenna whose slow error steps by 3 m every 5 min: each step restarts the
+    error state, and without a floor every restart would count as a fresh sample of the
+    error (P ~ sigma_u^2 / n). The served variance stays at least the variance of the slow
+    error's time average over the session."""
+    rng = np.random.default_rng(8)
+    tr = Tracker(_design(MotionKind.STATIC))
+    level = np.zeros(3)
+    for k in range(3600):
+        if k and k % 300 == 0:
+            level = level + rng.choice([-3.0, 3.0], 3)
+        tr.step(1.0, _z(level + rng.normal(0.0, SIGMA_P_M, 3), np.full(3, np.nan)), R)
+    assert tr.counters.error_resets >= 5
+    slow = tr.design.error[0].slow
+    assert slow is not None
+    floor = slow.mean_variance_m2(3599.0)
+    served = tr.reported_position_var_m2
+    assert np.all(served >= floor * (1 - 1e-12))
+    assert np.all(np.diag(tr.position_cov_m2) < floor)  # the floor is what holds here

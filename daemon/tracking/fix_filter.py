@@ -507,7 +507,10 @@ class FixFilter:
             epoch.discards,
             epoch.protocol,
         )
-        var_e, var_n, var_u = P.item(pi[0], pi[0]), P.item(pi[1], pi[1]), P.item(pi[2], pi[2])
+        if isinstance(bank, Tracker):
+            var_e, var_n, var_u = bank.reported_position_var_m2.tolist()
+        else:
+            var_e, var_n, var_u = P.item(pi[0], pi[0]), P.item(pi[1], pi[1]), P.item(pi[2], pi[2])
         unc = FixUncertainty(
             sigma_e_m=math.sqrt(var_e),
             sigma_n_m=math.sqrt(var_n),
