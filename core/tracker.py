@@ -455,6 +455,7 @@ class Tracker:
         self._nis_avg = np.ones(3)
         self._outlying: list[FloatArray] = []
         self._span_s = 0.0  # time since the last restart (s)
+        self._still_span_s = 0.0  # time standing still without a break (s)
         self._stepped = np.zeros(3, dtype=bool)  # axes whose error state restarted since
         self._pos_rows = [
             [design.offsets[a], *design.error_rows(a)] for a in range(3)
@@ -467,6 +468,7 @@ class Tracker:
         self.started = False
         self._outlying = []
         self._span_s = 0.0
+        self._still_span_s = 0.0
         self._stepped = np.zeros(3, dtype=bool)
 
     def start_from(self, x: FloatArray, P: FloatArray) -> None:
@@ -558,6 +560,7 @@ class Tracker:
         else:
             phi, q = self.transition(dt_s, still)
             self._span_s += dt_s
+            self._still_span_s = self._still_span_s + dt_s if still is not None else 0.0
             self.x = phi @ self.x
             self.P = phi @ self.P @ phi.T + q
             if still is not None:
@@ -621,16 +624,18 @@ class Tracker:
         """The position's variance per axis (3,) as served: P's diagonal, except that a
         static axis whose error state restarted (an error step) reports at least the
         variance of the slow error's time average over the span since the filter started
-        (:meth:`ErrorModel.mean_variance_m2`). Each restart draws u afresh, independent of
+        (:meth:`ErrorModel.mean_variance_m2`); a ``kinematic`` axis standing still, over
+        the span it has stood still. Each restart draws u afresh, independent of
         the past, so in P every step counts as a new, independent sample of the error, and
         after n steps the position's variance is about sigma_u^2 / n: far below what
         averaging a slowly correlated error can give. The floor bounds what is claimed, not
         the gain (raising P itself would make the estimate follow the raw fixes)."""
         out = np.diag(self.position_cov_m2).copy()
         for a in np.flatnonzero(self._stepped):
-            err = self.design.error[a]
-            if self.design.motion[a].kind is MotionKind.STATIC and err.slow is not None:
-                out[a] = max(out[a], err.slow.mean_variance_m2(self._span_s))
+            err, kind = self.design.error[a], self.design.motion[a].kind
+            span = self._span_s if kind is MotionKind.STATIC else self._still_span_s
+            if err.slow is not None and span > 0.0 and kind is not MotionKind.GM_VELOCITY:
+                out[a] = max(out[a], err.slow.mean_variance_m2(span))
         return out
 
     def _adapt(self, axis: int, clipped_t2: float, still: bool) -> None:
