@@ -392,7 +392,11 @@ class TrackerForward:
     reinitialised: bool
 
     @classmethod
-    def of(cls, step: TrackerStep, sizes: tuple[int, ...]) -> TrackerForward:
+    def of(
+        cls, step: TrackerStep, sizes: tuple[int, ...], floor_var_m2: FloatArray | None = None
+    ) -> TrackerForward:
+        """``floor_var_m2`` (3,): the served position variance's floor at this step
+        (:attr:`Tracker.reported_position_var_m2`; 0 where none), kept after the blocks."""
         parts: list[FloatArray] = []
         o = 0
         for n in sizes:
@@ -400,7 +404,13 @@ class TrackerForward:
             iu = np.triu_indices(n)
             parts += [step.x_pred[s], step.x[s], step.P_pred[s, s][iu], step.P[s, s][iu]]
             o += n
+        parts.append(np.zeros(3) if floor_var_m2 is None else np.asarray(floor_var_m2))
         return cls(step.phi, np.concatenate(parts), sizes, step.error_reset, step.reinitialised)
+
+    @property
+    def floor_var_m2(self) -> FloatArray:
+        """The served position variance's floor per axis at this step (3,), m^2."""
+        return self.packed[-3:]
 
     @property
     def position_index(self) -> tuple[int, ...]:
@@ -630,12 +640,17 @@ class Tracker:
         after n steps the position's variance is about sigma_u^2 / n: far below what
         averaging a slowly correlated error can give. The floor bounds what is claimed, not
         the gain (raising P itself would make the estimate follow the raw fixes)."""
-        out = np.diag(self.position_cov_m2).copy()
+        return np.maximum(np.diag(self.position_cov_m2), self.position_var_floor_m2)
+
+    @property
+    def position_var_floor_m2(self) -> FloatArray:
+        """The floor of :attr:`reported_position_var_m2` per axis (3,), 0 where none."""
+        out = np.zeros(3)
         for a in np.flatnonzero(self._stepped):
             err, kind = self.design.error[a], self.design.motion[a].kind
             span = self._span_s if kind is MotionKind.STATIC else self._still_span_s
             if err.slow is not None and span > 0.0 and kind is not MotionKind.GM_VELOCITY:
-                out[a] = max(out[a], err.slow.mean_variance_m2(span))
+                out[a] = err.slow.mean_variance_m2(span)
         return out
 
     def _adapt(self, axis: int, clipped_t2: float, still: bool) -> None:

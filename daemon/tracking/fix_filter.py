@@ -413,7 +413,9 @@ class FixFilter:
             self._resets_at_step = resets
             forward = None
             if isinstance(report, TrackerStep) and isinstance(self.bank, Tracker):
-                forward = TrackerForward.of(report, self.bank.design.n_per_axis)
+                forward = TrackerForward.of(
+                    report, self.bank.design.n_per_axis, self.bank.position_var_floor_m2
+                )
             if forward is not None and forward.error_reset:
                 restart = True
             self.on_step(

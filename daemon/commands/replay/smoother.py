@@ -127,6 +127,14 @@ def _smooth_forward(
         xs, Ps = rts(phi, x_pred, P_pred, x_filt, P_filt)
         pos_s[:, a], pos_f[:, a], var_s[:, a] = xs[:, 0], x_filt[:, 0], Ps[:, 0, 0]
         del blocks, phi, x_pred, x_filt, P_pred, P_filt, xs, Ps
+    # the served sigma's floor (Tracker.reported_position_var_m2) holds for the smoothed
+    # one too, at the level of the end of each run of floored steps: a smoothed estimate
+    # over a still stretch is a time average over the whole stretch
+    floor = np.array([s.floor_var_m2 for s in f])
+    for k in range(len(f) - 2, -1, -1):
+        run = (floor[k] > 0.0) & (floor[k + 1] > 0.0)
+        floor[k, run] = floor[k + 1, run]
+    var_s = np.maximum(var_s, floor)
     for target, x in ((out, pos_s), (fwd, pos_f)):
         lat, lon, alt = frame.to_geodetic(x[:, 0], x[:, 1], x[:, 2])
         target[:] = np.column_stack((lat, lon, alt))
