@@ -208,6 +208,8 @@ class LagSums:
         self._span_before_s = 0.0  # span of restored sums (s)
         self._limit: FloatArray | None = None  # squared one-slot jump limit per axis (m^2)
         self.screened = 0  # slots with at least one axis screened out as a jump
+        self._jump_sum_m2 = np.zeros(n_axes)  # winsorised one-slot jump^2 sums (m^2)
+        self._jump_n = np.zeros(n_axes, dtype=np.int64)
         # motion compensation: dead-reckoned displacement, last velocity and time
         # (plain floats: per fix, three-element numpy operations would cost more than the sums)
         self._offset_m = [0.0] * n_axes
@@ -315,24 +317,32 @@ class LagSums:
         h = self._hist
         new = self._buf[h : h + n]
         self.present += np.isfinite(new).sum(axis=0)
-        if self._limit is not None:
-            # gross outliers: a one-slot jump beyond JUMP_SIGMAS of the lag-1 spread (a gap
-            # or a screened slot before a fix leaves it unscreened: NaN compares False)
-            prev = np.concatenate((self._buf[h - 1 : h], new[:-1]))
-            jump = new - prev
-            with np.errstate(invalid="ignore"):
-                bad = jump * jump > self._limit
-            if bad.any():
-                self.screened += int(bad.any(axis=1).sum())
-                new[bad] = np.nan
+        # gross outliers: a one-slot jump beyond JUMP_SIGMAS of the lag-1 spread (a gap
+        # or a screened slot before a fix leaves it unscreened: NaN compares False). The
+        # spread is the mean of every one-slot jump^2, each clipped at the limit
+        # (winsorised), not of the jumps let through: a limit learned on a quiet start
+        # (an antenna standing still, centimetres) would otherwise screen every later
+        # metre-level jump and never grow; a gross outlier adds at most one limit to it.
+        prev = np.concatenate((self._buf[h - 1 : h], new[:-1]))
+        jump2 = (new - prev) ** 2
+        with np.errstate(invalid="ignore"):
+            if self._limit is not None:
+                bad = jump2 > self._limit
+                if bad.any():
+                    self.screened += int(bad.any(axis=1).sum())
+                    new[bad] = np.nan
+                jump2 = np.minimum(jump2, self._limit)
+        seen = np.isfinite(jump2)
+        self._jump_sum_m2 += np.where(seen, jump2, 0.0).sum(axis=0)
+        self._jump_n += seen.sum(axis=0)
         idx = self._pair_index[:n]
         d = new[:, None, :] - self._buf[idx]  # (slots, lags, axes)
         absent = np.isnan(d)
         d[absent] = 0.0
         self.sums_m2 += np.einsum("ila,ila->la", d, d)
         self.pairs += n - np.count_nonzero(absent, axis=0)
-        if self.pairs[0].min() >= MIN_PAIRS:
-            self._limit = JUMP_SIGMAS**2 * self.sums_m2[0] / self.pairs[0]
+        if self._jump_n.min() >= MIN_PAIRS:
+            self._limit = JUMP_SIGMAS**2 * self._jump_sum_m2 / self._jump_n
         self._buf[:h] = self._buf[n : n + h]
         self._buf[h:] = np.nan
         self._pending = 0

@@ -315,3 +315,22 @@ def test_dead_reckoning_breaks_across_a_long_gap_or_a_missing_velocity() -> None
     for lag, n in zip(sums.lags, pairs[:, 0], strict=True):
         assert n == max(40 - lag, 0) + max(12 - lag, 0) + max(9 - lag, 0)
     assert np.allclose(gamma[pairs[:, 0] > 0, 0], -0.5 * 0.01 * lags_s[pairs[:, 0] > 0])
+
+
+def test_a_quiet_start_does_not_screen_the_later_noise_out() -> None:
+    """600 s of centimetre noise (an antenna standing still, longer than a block of the
+    sums), then 3000 s of 1 m white noise (driving in multipath): the jump screen's limit
+    follows the spread, so the lag-1 variogram measures the later noise (1 m^2 over 3000
+    of 3600 pairs, 0.83 m^2, within +-15 %: 3000 chi-square(1)-like terms give +-8 % at 3
+    sigma), where a limit frozen on the quiet start screened the metre-level fixes out.
+    A gross outlier is still screened."""
+    rng = np.random.default_rng(12)
+    sums = LagSums(1, 1.0, 8.0, 4)
+    noise = np.concatenate([rng.normal(0.0, 0.01, 600), rng.normal(0.0, 1.0, 3000)])
+    noise[2500] += 1.0e5  # a fix 100 km off
+    for k, v in enumerate(noise):
+        sums.add(float(k), np.array([v]))
+    _, gamma, _ = sums.variogram()
+    expected = (600 * 0.01**2 + 3000 * 1.0) / 3600
+    assert gamma[0, 0] == pytest.approx(expected, rel=0.15)
+    assert sums.screened >= 1
