@@ -9,6 +9,9 @@ import numpy as np
 
 from markovgps.core.frames import LocalFrame
 from markovgps.core.measurement import GstScaler
+from markovgps.daemon.config import DEFAULTS
+from markovgps.daemon.service.gpsd_json import markovgps_object
+from markovgps.daemon.tracking.build import filter_from_config
 from markovgps.daemon.tracking.fix_filter import FilterSettings, FixFilter
 from markovgps.drivers.decoder import StreamDecoder
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus
@@ -79,6 +82,14 @@ def _epoch(t: float, **kw: object) -> Epoch:
     return Epoch(**base)  # type: ignore[arg-type]
 
 
+def test_a_zero_speed_without_a_track_measures_the_horizontal_velocity() -> None:
+    """RMC of a standing receiver: speed 0.0, track empty. Both horizontal components are
+    then 0 (to the speed's resolution); a speed above it without a track gives no row."""
+    assert _epoch(0.0, track_deg=None).velocity_enu_mps()[:2] == (0.0, 0.0)
+    e, n, _ = _epoch(0.0, speed_mps=2.0, track_deg=None).velocity_enu_mps()
+    assert math.isnan(e) and math.isnan(n)
+
+
 def test_2d_fix_does_not_feed_the_held_altitude() -> None:
     ff = _filter()
     for k in range(100):
@@ -89,6 +100,19 @@ def test_2d_fix_does_not_feed_the_held_altitude() -> None:
     assert float(ff.bank.P[8, 8]) >= var_up  # no vertical update
     assert abs(float(ff.bank.x[8])) < 1.0  # the 400 m jump was not taken
     assert out.uncertainty is not None and out.uncertainty.sigma_u_m is None
+
+
+def test_a_3d_fix_without_a_height_is_served_without_one() -> None:
+    """An empty GGA altitude in a 3-D fix (the f9k drive has one): no vertical row, and the
+    served height is empty like the receiver's, never the frame origin's 0 m."""
+    ff = _filter()
+    for k in range(10):
+        ff.process(_epoch(1000.0 + k))
+    out = ff.process(_epoch(1010.0, alt_hae_m=None))
+    assert out.filtered and out.epoch.height_m is None
+    assert out.uncertainty is not None and out.uncertainty.sigma_u_m is None
+    first = _filter().process(_epoch(0.0, alt_hae_m=None))  # nor as the very first fix
+    assert first.epoch.height_m is None
 
 
 def test_rtk_passes_through_and_quality_change_resets_error_state() -> None:
@@ -179,3 +203,50 @@ def test_self_calibration_learns_from_a_wrong_prior_and_persists() -> None:
     again = FixFilter(wrong, scaler, FilterSettings(), AdaptiveConfig())
     assert again.restore(state, max_age_s=3600.0, max_distance_m=50.0)
     assert again.learned is not None and again.learned.in_use == learned.in_use
+
+
+def test_a_bad_time_tag_or_an_absurd_fix_never_moves_the_served_fix() -> None:
+    """The default (robust) filter on a standing receiver; planted: an RMC year "99" (the
+    time 27 years back, and 73 ahead), a clock step back beyond outage_limit_s, a fix 4000
+    km off, and after a real 60 s outage a second fix 4000 km off. The served position never
+    moves by more than the fixes' own noise would move it, the planted epochs are counted,
+    and the filter restarts after the outage from the fixes that confirm each other."""
+    ff = filter_from_config(DEFAULTS)
+    limit = ff.settings.outage_limit_s
+    rng = np.random.default_rng(11)
+    year_s = 365.25 * 86400.0
+    t0 = 1.7e9
+    planted = {
+        60: {"time_s": t0 + 60 - 27 * year_s},
+        62: {"time_s": t0 + 62 + 73 * year_s},
+        64: {"time_s": t0 + 64 - 3 * limit},
+        66: {"lat_deg": 10.0},
+        131: {"lat_deg": 10.0},  # the second fix after the outage (70-129 missing)
+    }
+    served = []
+    for k in [*range(70), *range(130, 160)]:
+        fields = {
+            "lat_deg": 48.0 + float(rng.normal(0.0, 1.0)) / 111e3,
+            "lon_deg": 11.0 + float(rng.normal(0.0, 1.0)) / 74e3,
+        } | planted.get(k, {})
+        out = ff.process(_epoch(fields.pop("time_s", t0 + k), **fields))
+        served.append((k, out))
+    frame = LocalFrame(48.0, 11.0, 500.0)
+    for k, out in served:
+        e, n, _ = frame.to_enu(out.epoch.lat_deg, out.epoch.lon_deg, 500.0)
+        assert math.hypot(float(e), float(n)) < 5.0, k  # 4000 km never served
+    c = ff.counters
+    assert c.time_rejects >= 3 and c.clock_resets == 0 and c.reinits == 0
+    before = {k: out for k, out in served}
+    for k in (60, 62, 64, 66):  # held or rejected: the estimate of the epoch before
+        a, b = before[k - 1].epoch, before[k].epoch
+        moved = (
+            frame.to_enu(b.lat_deg, b.lon_deg, 500.0)[0]
+            - frame.to_enu(a.lat_deg, a.lon_deg, 500.0)[0]
+        )
+        assert abs(float(moved)) < 0.5, k
+    assert before[159].filtered  # restarted after the outage, from confirmed fixes
+    report = before[159].report
+    assert report is not None
+    obj = markovgps_object(report, raw=before[159].raw)
+    assert obj["nTimeRej"] == c.time_rejects and obj["nReject"] == c.rejected_rows >= 1

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from markovgps.core.confidence import principal_variances_en
 from markovgps.core.frames import LocalFrame
+from markovgps.core.tracker import TrackerForward
 from markovgps.drivers.epoch import Epoch
 
 FloatArray = NDArray[np.float64]
@@ -58,6 +59,15 @@ class FilterReport:
     gated: bool | None = None
     gated_epochs: int | None = None
     epochs: int | None = None
+    #: the robust tracker's counters since start (core/tracker.py; None for the Kalman bank):
+    #: measurement rows down-weighted / rejected, model breaks that reset the error state /
+    #: re-initialised the position, epochs held for an unconfirmed time tag, zero-velocity steps
+    downweighted_rows: int | None = None
+    rejected_rows: int | None = None
+    error_resets: int | None = None
+    reinits: int | None = None
+    time_rejects: int | None = None
+    still_epochs: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,3 +105,6 @@ class FilterStep:
     accepted: bool
     restart: bool
     frame: LocalFrame | None
+    #: the robust tracker's forward pass at this step, per axis block (core/tracker.py),
+    #: for its RTS
+    forward: TrackerForward | None = None

@@ -1,7 +1,26 @@
 """The online filter as the daemon runs it: epochs in, smoothed fixes out.
 
-:class:`FixFilter` owns the local frame, the Kalman bank and the policies
-around it. Per epoch it turns the receiver's fix into the bank's measurement
+:class:`FixFilter` owns the local frame, the estimator and the policies
+around it.
+
+**Two engines**, chosen once from the configuration (tracking/build.py):
+
+* the robust tracker (core/tracker.py) serves whenever the error model is
+  configured or calibrated (``filter.error.source`` other than ``"adaptive"``):
+  the default. Real receivers do not follow any one model (vehicles brake at
+  8 m/s^2, Doppler and position outliers, error steps, standing still), so it is
+  driven by the Doppler velocity, updates each row robustly (Huber), detects
+  standing still and model breaks, and confirms a restart by two agreeing fixes;
+  its per-row counters go into the MARKOVGPS report.
+* the Kalman bank (core/kalman.py, MODEL.md) serves the self-calibrating path
+  (``source = "adaptive"``, core/adaptive.py: its learned models, their swaps and
+  the saved learning state are defined on the bank's augmented state) and any
+  caller that builds a FixFilter without a tracker design, such as the
+  model-matched simulation studies, where the bank is the exact optimum and the
+  gate (``gate_probability``, ``reject_streak_reset``) is its outlier policy.
+
+Both take the same measurement rows and R, and both record their forward pass
+for ``replay --smooth``. Per epoch it turns the receiver's fix into the bank's measurement
 (east/north/up position and velocity in a local frame), steps the filter and
 returns a :class:`SmoothedFix`: the epoch with the filter's position and
 velocity in place of the receiver's, the covariance, and the filter's own
@@ -58,6 +77,7 @@ from markovgps.core.errors import ModelError
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import KalmanBank, StepReport
 from markovgps.core.measurement import GstScaler
+from markovgps.core.tracker import Tracker, TrackerDesign, TrackerForward, TrackerStep
 from markovgps.daemon.tracking.fix import FilterReport, FilterStep, FixUncertainty, SmoothedFix
 from markovgps.daemon.tracking.saved_state import SavedState, check_state
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus, track_deg
@@ -104,6 +124,14 @@ class FilterCounters:
     reanchors: int = 0
     out_of_order: int = 0
     clock_resets: int = 0
+    #: epochs whose time tag jumped and that the next epochs did not confirm (held)
+    time_rejects: int = 0
+    #: robust updates (core/tracker.py): rows down-weighted / rejected, model breaks
+    downweighted: int = 0
+    rejected_rows: int = 0
+    error_resets: int = 0
+    reinits: int = 0
+    still_epochs: int = 0
     restored: bool = False
 
 
@@ -116,6 +144,7 @@ class FixFilter:
         scaler: GstScaler,
         settings: FilterSettings,
         adaptive: AdaptiveConfig | None = None,
+        tracker: TrackerDesign | None = None,
     ) -> None:
         if design.n_axes != 3:
             raise ValueError("the daemon filters three axes: east, north, up")
@@ -127,11 +156,14 @@ class FixFilter:
             "gate_probability": settings.gate_probability,
             "outage_limit_s": settings.outage_limit_s,
         }
-        self.engine: KalmanBank | AdaptiveFilter = (
-            KalmanBank(design, **self._bank_options)  # type: ignore[arg-type]
-            if adaptive is None
-            else AdaptiveFilter(design, adaptive, **self._bank_options)  # type: ignore[arg-type]
-        )
+        self.tracker_design = tracker if adaptive is None else None
+        self.engine: KalmanBank | AdaptiveFilter | Tracker
+        if self.tracker_design is not None:
+            self.engine = Tracker(self.tracker_design, outage_limit_s=settings.outage_limit_s)
+        elif adaptive is None:
+            self.engine = KalmanBank(design, **self._bank_options)  # type: ignore[arg-type]
+        else:
+            self.engine = AdaptiveFilter(design, adaptive, **self._bank_options)  # type: ignore[arg-type]
         self._swaps_logged = 0
         self.frame: LocalFrame | None = (
             LocalFrame(*settings.reference) if settings.reference is not None else None
@@ -144,11 +176,17 @@ class FixFilter:
         #: Called with every Kalman step as it was fed to the engine (``replay --smooth``).
         self.on_step: Callable[[FilterStep], None] | None = None
         self._resets_at_step = 0
+        # the epoch whose time tag jumped, awaiting confirmation: (time_s, east/north m)
+        self._pending_time: tuple[float, tuple[float, float] | None] | None = None
 
     @property
-    def bank(self) -> KalmanBank:
-        """The live Kalman bank (a self-calibrating filter replaces it at each model swap)."""
+    def bank(self) -> KalmanBank | Tracker:
+        """The live filter (a self-calibrating filter replaces its bank at each model swap)."""
         return self.engine.bank if isinstance(self.engine, AdaptiveFilter) else self.engine
+
+    @property
+    def _layout(self) -> BankDesign | TrackerDesign:
+        return self.tracker_design if self.tracker_design is not None else self.design
 
     @property
     def learned(self) -> LearnedModel | None:
@@ -162,7 +200,7 @@ class FixFilter:
             return None
         return {
             "version": STATE_VERSION,
-            "design": repr(self.design),
+            "design": repr(self._layout),
             "time_s": self.last_time_s,
             "reference": [self.frame.lat_deg, self.frame.lon_deg, self.frame.alt_m],
             "x": [float(v) for v in self.bank.x],
@@ -187,7 +225,7 @@ class FixFilter:
         or not positive-definite one); every reason a state is not used is logged, naming
         ``origin``."""
         checked = check_state(
-            state, version=STATE_VERSION, design=repr(self.design), n_states=self.design.n_states
+            state, version=STATE_VERSION, design=repr(self._layout), n_states=self._layout.n_states
         )
         if isinstance(checked, str):
             log.warning("%s not used: %s", origin, checked)
@@ -216,13 +254,13 @@ class FixFilter:
         x, P = state.mean, state.covariance
         frame = LocalFrame(*state.reference)
         e, n, _ = frame.enu_of(epoch.lat_deg, epoch.lon_deg, height)
-        i = self.design.position_index
+        i = self._layout.position_index
         distance_m = math.hypot(float(e) - x[i[0]], float(n) - x[i[1]])
         if distance_m > max_distance_m:
             log.info("%s not used: the first fix is %.0f m from it (limit %g m)",
                      origin, distance_m, max_distance_m)  # fmt: skip
             return
-        phi, q = self.bank.design.transition(age)
+        phi, q = self._layout.transition(age)
         self.frame = frame
         self.bank.start_from(phi @ x, phi @ P @ phi.T + q)  # the gap is predicted here
         self.last_time_s = None
@@ -240,9 +278,23 @@ class FixFilter:
             if self.last_time_s - epoch.time_s <= self.settings.outage_limit_s:
                 c.out_of_order += 1
                 return self._raw(epoch)
+            if self.tracker_design is not None and not self._time_confirmed(epoch):
+                c.time_rejects += 1
+                return self._held(epoch)
             c.clock_resets += 1
             self._restart(epoch)
             self.last_time_s = None
+        elif (
+            self.tracker_design is not None
+            and self.last_time_s is not None
+            and epoch.time_s - self.last_time_s > self.settings.outage_limit_s
+            and self.bank.started
+            and not self._time_confirmed(epoch)
+        ):
+            c.time_rejects += 1  # a jump ahead: held until the next epoch continues from it
+            return self._held(epoch)
+        else:
+            self._pending_time = None
         height = epoch.height_m
         if not epoch.has_position:
             if self.last_time_s is not None and self.bank.started:
@@ -282,6 +334,12 @@ class FixFilter:
         gst = None if sig is None else (sig.lon_m, sig.lat_m, sig.alt_m)
         report = self._step(epoch.time_s, z, gst)
         c.filtered += 1
+        if isinstance(self.engine, Tracker):
+            self._count_tracker()
+            x = self.bank.x.tolist()
+            if self._maybe_reanchor(x):
+                x = self.bank.x.tolist()
+            return self._smoothed(epoch, report, x)
         if not report.accepted:
             c.gated += 1
             self._streak += 1
@@ -304,9 +362,59 @@ class FixFilter:
             x = self.bank.x.tolist()
         return self._smoothed(epoch, report, x)
 
+    def _time_confirmed(self, epoch: Epoch) -> bool:
+        """True when ``epoch``, whose time tag jumped (an outage, a clock step, a bad date),
+        is confirmed by the one before it: that epoch jumped to a time within
+        ``outage_limit_s`` before this one (two epochs agree on the new time base) and, when
+        both have positions, lies within ``confirm_m`` plus the distance the Doppler speed
+        covers in between (two fixes agree on the new position: the filter restarts from a
+        confirmed fix, never from the first one it sees). Otherwise ``epoch`` becomes the
+        pending candidate (and is held)."""
+        assert epoch.time_s is not None
+        pending, self._pending_time = self._pending_time, None
+        here = self._horizontal_m(epoch)
+        if pending is not None and 0.0 < epoch.time_s - pending[0] <= self.settings.outage_limit_s:
+            there = pending[1]
+            if here is None or there is None:
+                return True
+            assert self.tracker_design is not None
+            dt = epoch.time_s - pending[0]
+            allowed = self.tracker_design.robust.confirm_m + (epoch.speed_mps or 0.0) * dt
+            if math.hypot(here[0] - there[0], here[1] - there[1]) <= allowed:
+                return True
+        self._pending_time = (epoch.time_s, here)
+        return False
+
+    def _horizontal_m(self, epoch: Epoch) -> tuple[float, float] | None:
+        """The epoch's east/north in the current frame (m), None without a position/frame."""
+        if self.frame is None or epoch.lat_deg is None or epoch.lon_deg is None:
+            return None
+        e, n, _ = self.frame.enu_of(epoch.lat_deg, epoch.lon_deg, epoch.height_m or 0.0)
+        return float(e), float(n)
+
+    def _held(self, epoch: Epoch) -> SmoothedFix:
+        """An epoch whose time tag is not trusted: the last estimate, unmoved, is served."""
+        if self.frame is None or not self.bank.started:
+            return self._raw(epoch)
+        x = self.bank.x.tolist()
+        report = self.bank.last_step if isinstance(self.bank, Tracker) else None
+        if report is None:
+            return self._raw(epoch)
+        return self._smoothed(epoch, report, x)
+
+    def _count_tracker(self) -> None:
+        tc = self.engine.counters  # type: ignore[union-attr]
+        c = self.counters
+        c.downweighted = tc.downweighted_position + tc.downweighted_velocity
+        c.rejected_rows = tc.rejected_position + tc.rejected_velocity
+        c.error_resets = tc.error_resets
+        c.reinits = tc.reinits
+        c.still_epochs = tc.still_epochs
+        c.gated = self.bank.rejected
+
     def _step(
         self, time_s: float, z: FloatArray, gst: tuple[float | None, ...] | None
-    ) -> StepReport:
+    ) -> StepReport | TrackerStep:
         dt = 0.0 if self.last_time_s is None else time_s - self.last_time_s
         self.last_time_s = time_s
         r = self.scaler.variances(gst, dt)
@@ -314,10 +422,19 @@ class FixFilter:
         report = self.engine.step(dt, z, r)
         if self.on_step is not None:
             c = self.counters
-            resets = c.quality_resets + c.streak_resets
+            resets = c.quality_resets + c.streak_resets + c.reanchors
             restart = fresh or report.reinitialised or resets != self._resets_at_step
             self._resets_at_step = resets
-            self.on_step(FilterStep(dt, z.copy(), r.copy(), report.accepted, restart, self.frame))
+            forward = None
+            if isinstance(report, TrackerStep) and isinstance(self.bank, Tracker):
+                forward = TrackerForward.of(
+                    report, self.bank.design.n_per_axis, self.bank.position_var_floor_m2
+                )
+            if forward is not None and forward.error_reset:
+                restart = True
+            self.on_step(
+                FilterStep(dt, z.copy(), r.copy(), report.accepted, restart, self.frame, forward)
+            )
         learned = self.learned
         if learned is not None and learned.swaps != self._swaps_logged:
             self._swaps_logged = learned.swaps
@@ -338,8 +455,8 @@ class FixFilter:
         """Move the frame to the estimate when it is too far from it; ``x`` is the state."""
         if self.frame is None or self.settings.reference is not None:
             return False
-        n = self.design.n_per_axis
-        if math.hypot(x[0], x[n]) <= self.settings.reanchor_distance_m:
+        pos0 = self.bank.position_m
+        if math.hypot(float(pos0[0]), float(pos0[1])) <= self.settings.reanchor_distance_m:
             return False
         pos = self.bank.position_m
         lat, lon, alt = self.frame.geodetic_of(float(pos[0]), float(pos[1]), float(pos[2]))
@@ -352,15 +469,32 @@ class FixFilter:
     def _raw(self, epoch: Epoch) -> SmoothedFix:
         return SmoothedFix.unfiltered(epoch)
 
-    def _smoothed(self, epoch: Epoch, step: StepReport, x: list[float]) -> SmoothedFix:
+    def _smoothed(
+        self, epoch: Epoch, step: StepReport | TrackerStep, x: list[float]
+    ) -> SmoothedFix:
         """The published fix from the state ``x`` (plain floats) and the bank's covariance."""
         assert self.frame is not None
         bank = self.bank
-        n = self.design.n_per_axis
         P = bank.P
-        vel = (x[1], x[n + 1], x[2 * n + 1])
-        lat, lon, alt_hae = self.frame.geodetic_of(x[0], x[n], x[2 * n])
-        vertical = epoch.mode >= FixMode.FIX_3D
+        if isinstance(bank, Tracker):
+            pos_l = bank.position_m.tolist()
+            vel_l = bank.velocity_mps.tolist()
+            e3 = bank.error_m.tolist()
+            err: tuple[float, float, float] | None = (e3[0], e3[1], e3[2])
+            pi = [int(i) for i in bank.design.position_index]
+            vi = [bank.design.velocity_index(a) for a in range(3)]
+        else:
+            n = self.design.n_per_axis
+            pi = [0, n, 2 * n]
+            vi = [1, n + 1, 2 * n + 1]
+            pos_l = [x[0], x[n], x[2 * n]]
+            vel_l = [x[1], x[n + 1], x[2 * n + 1]]
+            err = (x[2], x[n + 2], x[2 * n + 2]) if self.design.augmented else None
+        vel = (vel_l[0], vel_l[1], vel_l[2])
+        lat, lon, alt_hae = self.frame.geodetic_of(pos_l[0], pos_l[1], pos_l[2])
+        # a 3-D fix without a height (an empty GGA altitude) has fed no vertical row: its
+        # served height stays empty like the receiver's, not the frame's unmeasured origin
+        vertical = epoch.mode >= FixMode.FIX_3D and epoch.height_m is not None
         geoid = epoch.geoid_sep_m
         alt_hae_m, alt_msl_m = epoch.alt_hae_m, epoch.alt_msl_m
         if vertical:
@@ -393,27 +527,51 @@ class FixFilter:
             epoch.magvar_deg,
             None,  # position_cov_enu_m2: the computed fix's, not the smoothed one's
         )
-        var_e, var_n, var_u = P.item(0, 0), P.item(n, n), P.item(2 * n, 2 * n)
+        if isinstance(bank, Tracker):
+            var_e, var_n, var_u = bank.reported_position_var_m2.tolist()
+        else:
+            var_e, var_n, var_u = P.item(pi[0], pi[0]), P.item(pi[1], pi[1]), P.item(pi[2], pi[2])
         unc = FixUncertainty(
             sigma_e_m=math.sqrt(var_e),
             sigma_n_m=math.sqrt(var_n),
             sigma_u_m=math.sqrt(var_u) if vertical else None,
-            cov_en_m2=P.item(0, n),
-            sigma_vel_enu_mps=(
-                math.sqrt(P.item(1, 1)),
-                math.sqrt(P.item(n + 1, n + 1)),
-                math.sqrt(P.item(2 * n + 1, 2 * n + 1)) if vertical else None,
+            cov_en_m2=P.item(pi[0], pi[1]),
+            sigma_vel_enu_mps=_velocity_sigmas(P, vi, vertical),
+            cov_vel_en_m2ps2=(
+                P.item(vi[0], vi[1]) if vi[0] is not None and vi[1] is not None else 0.0
             ),
-            cov_vel_en_m2ps2=P.item(1, n + 1),
         )
         innov = step.innovation.tolist()
+        c = self.counters
+        robust = isinstance(bank, Tracker)
         report = FilterReport(
-            error_enu_m=(x[2], x[n + 2], x[2 * n + 2]) if self.design.augmented else None,
+            error_enu_m=err,
             sigma_enu_m=(unc.sigma_e_m, unc.sigma_n_m, math.sqrt(var_u)),
             innovation_enu_m=(innov[0], innov[2], innov[4]),
             nis=step.nis,
             gated=not step.accepted,
             gated_epochs=bank.rejected,
             epochs=bank.epochs,
+            downweighted_rows=c.downweighted if robust else None,
+            rejected_rows=c.rejected_rows if robust else None,
+            error_resets=c.error_resets if robust else None,
+            reinits=c.reinits if robust else None,
+            time_rejects=c.time_rejects if robust else None,
+            still_epochs=c.still_epochs if robust else None,
         )
         return SmoothedFix(smoothed, epoch, True, unc, report)
+
+
+def _velocity_sigmas(
+    P: FloatArray, rows: list[int | None], vertical: bool
+) -> tuple[float, float, float | None] | None:
+    """1-sigma of the east, north and up velocity states (m/s) at ``rows`` of ``P``; None
+    when the horizontal velocity is not a state (a static antenna)."""
+    if rows[0] is None or rows[1] is None:
+        return None
+    up = rows[2]
+    return (
+        math.sqrt(P.item(rows[0], rows[0])),
+        math.sqrt(P.item(rows[1], rows[1])),
+        math.sqrt(P.item(up, up)) if vertical and up is not None else None,
+    )

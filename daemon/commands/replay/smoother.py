@@ -36,7 +36,8 @@ from numpy.typing import NDArray
 from markovgps.core.design import BankDesign
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import gain_schedule, run_schedule
-from markovgps.core.smoother import smooth, smoother_gains
+from markovgps.core.smoother import rts, smooth, smoother_gains
+from markovgps.core.tracker import TrackerDesign
 from markovgps.daemon.commands.replay.session import ReplayRow
 from markovgps.daemon.tracking.fix import FilterStep
 
@@ -88,7 +89,7 @@ def _smooth_axis(
     return x_smooth[:, 0], x_filt[:, 0], gains.P_smooth[:, 0, 0]
 
 
-def smooth_steps(design: BankDesign, steps: Sequence[FilterStep]) -> SmoothedSteps:
+def smooth_steps(design: BankDesign | TrackerDesign, steps: Sequence[FilterStep]) -> SmoothedSteps:
     """The RTS smoother over every segment of ``steps`` (see the module docstring).
 
     The bank is block diagonal over its axes (MODEL.md section 5), so each axis is smoothed
@@ -99,12 +100,21 @@ def smooth_steps(design: BankDesign, steps: Sequence[FilterStep]) -> SmoothedSte
     out = np.full((S, 3), math.nan)
     fwd = np.full((S, 3), math.nan)
     sig = np.full((S, 3), math.nan)
-    axes = [BankDesign((axis,), design.velocity) for axis in design.axes]
+    axes = (
+        [BankDesign((axis,), design.velocity) for axis in design.axes]
+        if isinstance(design, BankDesign)
+        else []
+    )
     for seg in segments(steps):
         part = steps[seg.start : seg.stop]
         frame = part[0].frame
         if frame is None:
             continue
+        if part[0].forward is not None:
+            _smooth_forward(part, frame, out[seg.start : seg.stop], fwd[seg.start : seg.stop],
+                            sig[seg.start : seg.stop])  # fmt: skip
+            continue
+        assert isinstance(design, BankDesign), "a tracker's steps carry their forward pass"
         z = _measurements(part, frame)
         dt_s = np.array([s.dt_s for s in part], dtype=np.float64)
         r = np.array([s.r for s in part], dtype=np.float64)
@@ -123,8 +133,42 @@ def smooth_steps(design: BankDesign, steps: Sequence[FilterStep]) -> SmoothedSte
     return SmoothedSteps(out, fwd, sig)
 
 
+def _smooth_forward(
+    part: Sequence[FilterStep],
+    frame: LocalFrame,
+    out: FloatArray,
+    fwd: FloatArray,
+    sig: FloatArray,
+) -> None:
+    """RTS over the robust tracker's recorded forward pass (core/tracker.py): its
+    down-weighted and rejected rows are in that pass, so the smoother sees what the filter
+    saw. ``out``/``fwd``/``sig`` (len(part), 3) are filled."""
+    steps = [s.forward for s in part]
+    f = [s for s in steps if s is not None]
+    assert len(f) == len(steps)
+    pos_s, pos_f, var_s = (np.empty((len(f), 3)) for _ in range(3))
+    for a in range(3):  # the state is block-diagonal per axis: one small RTS per axis
+        blocks = [s.axis(a) for s in f]
+        phi, x_pred, x_filt, P_pred, P_filt = (np.array(m) for m in zip(*blocks, strict=True))
+        xs, Ps = rts(phi, x_pred, P_pred, x_filt, P_filt)
+        pos_s[:, a], pos_f[:, a], var_s[:, a] = xs[:, 0], x_filt[:, 0], Ps[:, 0, 0]
+        del blocks, phi, x_pred, x_filt, P_pred, P_filt, xs, Ps
+    # the served sigma's floor (Tracker.reported_position_var_m2) holds for the smoothed
+    # one too, at the level of the end of each run of floored steps: a smoothed estimate
+    # over a still stretch is a time average over the whole stretch
+    floor = np.array([s.floor_var_m2 for s in f])
+    for k in range(len(f) - 2, -1, -1):
+        run = (floor[k] > 0.0) & (floor[k + 1] > 0.0)
+        floor[k, run] = floor[k + 1, run]
+    var_s = np.maximum(var_s, floor)
+    for target, x in ((out, pos_s), (fwd, pos_f)):
+        lat, lon, alt = frame.to_geodetic(x[:, 0], x[:, 1], x[:, 2])
+        target[:] = np.column_stack((lat, lon, alt))
+    sig[:] = np.sqrt(np.maximum(var_s, 0.0))
+
+
 def smooth_rows(
-    design: BankDesign,
+    design: BankDesign | TrackerDesign,
     rows: Sequence[ReplayRow],
     row_steps: Sequence[int | None],
     steps: Sequence[FilterStep],
