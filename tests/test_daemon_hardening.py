@@ -21,7 +21,8 @@ import pytest
 from conftest import free_port
 from test_daemon_e2e import Client, _config, _stop, _tpvs, daemon
 
-from markovgps.daemon.config import bank_design, load_config
+from markovgps.daemon.config import load_config
+from markovgps.daemon.tracking.build import filter_from_config
 from markovgps.daemon.tracking.fix_filter import STATE_VERSION
 from markovgps.drivers.sources.sim import SIM_SITE, SimSource
 from markovgps.drivers.sources.uri import SimSettings
@@ -101,7 +102,7 @@ def test_sigterm_while_the_tcp_receiver_is_reconnecting_exits_0_and_saves_state(
         receiver.close()
     assert "Traceback" not in out, out
     saved = json.loads(state.read_text())
-    assert len(saved["x"]) == 12
+    assert len(saved["x"]) == filter_from_config(load_config(config)).state_design.n_states
     (recording,) = rec_dir.glob("*.rec")
     replayed = subprocess.run(
         [*CLI, "decode", str(recording)], capture_output=True, text=True, timeout=60, check=True
@@ -254,7 +255,7 @@ def test_a_device_absent_at_start_is_listed_not_activated(tmp_path: Path) -> Non
 
 def _state(config: Path) -> dict[str, object]:
     """A valid saved state for ``config``'s model at the simulated site, a minute old."""
-    design = bank_design(load_config(config))
+    design = filter_from_config(load_config(config)).state_design
     n = design.n_states
     return {
         "version": STATE_VERSION,

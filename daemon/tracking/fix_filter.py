@@ -185,7 +185,9 @@ class FixFilter:
         return self.engine.bank if isinstance(self.engine, AdaptiveFilter) else self.engine
 
     @property
-    def _layout(self) -> BankDesign | TrackerDesign:
+    def state_design(self) -> BankDesign | TrackerDesign:
+        """The layout of the state that serves (the tracker's, else the bank's): what a saved
+        state must match."""
         return self.tracker_design if self.tracker_design is not None else self.design
 
     @property
@@ -200,7 +202,7 @@ class FixFilter:
             return None
         return {
             "version": STATE_VERSION,
-            "design": repr(self._layout),
+            "design": repr(self.state_design),
             "time_s": self.last_time_s,
             "reference": [self.frame.lat_deg, self.frame.lon_deg, self.frame.alt_m],
             "x": [float(v) for v in self.bank.x],
@@ -225,7 +227,10 @@ class FixFilter:
         or not positive-definite one); every reason a state is not used is logged, naming
         ``origin``."""
         checked = check_state(
-            state, version=STATE_VERSION, design=repr(self._layout), n_states=self._layout.n_states
+            state,
+            version=STATE_VERSION,
+            design=repr(self.state_design),
+            n_states=self.state_design.n_states,
         )
         if isinstance(checked, str):
             log.warning("%s not used: %s", origin, checked)
@@ -254,13 +259,13 @@ class FixFilter:
         x, P = state.mean, state.covariance
         frame = LocalFrame(*state.reference)
         e, n, _ = frame.enu_of(epoch.lat_deg, epoch.lon_deg, height)
-        i = self._layout.position_index
+        i = self.state_design.position_index
         distance_m = math.hypot(float(e) - x[i[0]], float(n) - x[i[1]])
         if distance_m > max_distance_m:
             log.info("%s not used: the first fix is %.0f m from it (limit %g m)",
                      origin, distance_m, max_distance_m)  # fmt: skip
             return
-        phi, q = self._layout.transition(age)
+        phi, q = self.state_design.transition(age)
         self.frame = frame
         self.bank.start_from(phi @ x, phi @ P @ phi.T + q)  # the gap is predicted here
         self.last_time_s = None
