@@ -263,11 +263,14 @@ class LogLevel(enum.StrEnum):
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class DeviceConfig:
-    """``[device]``: the receiver. ``setup`` holds hex strings of bytes sent after each open."""
+    """``[device]``: the receiver. ``setup`` holds hex strings of bytes sent after each open.
+    ``gps_week`` is the GPS week (full, not modulo 1024) of measurements that carry only a
+    time of week (RT17), used until the stream's ephemerides or a date hint give it."""
 
     uri: str = field(default="serial:/dev/gps-markovgps?baud=9600", metadata=checks(_device_uri))
     setup: tuple[str, ...] = field(default=(), metadata=checks(each=_hex_bytes))
     silence_timeout_s: float = field(default=5.0, metadata=checks(_POSITIVE))
+    gps_week: int | None = field(default=None, metadata=checks(range_check(0, 9999)))
 
     @property
     def parsed_uri(self) -> device_uris.DeviceUri:
@@ -423,7 +426,7 @@ class ErrorConfig:
 
     source: ErrorSource = ErrorSource.CONFIGURED
     adaptive_beta_range_per_s: tuple[float, float] = field(
-        default=(0.001, 0.1),
+        default=(1e-4, 0.1),
         metadata=checks(all_of(_ordered_positive_pair, _each_of_pair(_RATE)), _POSITIVE),
     )
     adaptive_sigma_u_range_m: tuple[float, float] = field(

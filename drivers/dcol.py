@@ -17,14 +17,19 @@ It never raises on bad input: everything skipped is counted in
 count (the framer owns ``bytes_discarded`` and ``bad_checksums``).
 
 GPS week. RT17 (record 17 and record 11) carries only a time of week. The
-week of each record is the one that puts it nearest to a reference GPS time:
-the most recent of the latest GSOF record 1 or 16 (the receiver's own week)
-and the previous record's resolved time (so a week rollover inside a session
-is followed); before either exists, the ``gps_week`` given to the
-constructor, else the host receive time ``rx_time_s`` (POSIX seconds, the
-"system week"), else the week of the latest GPS ephemeris. With none of these the record keeps
-``gps_week=None`` and ``time_s=None``. (RTKLIB's ``-WEEK=n`` instead overrides
-the receiver; here the receiver wins and the configured week is a fallback.)
+week of each record is the one that puts it nearest to a reference GPS time,
+in this order: the receiver's own week (the latest GSOF record 1 or 16) or the
+previous record's time resolved from it or from an ephemeris (so a week
+rollover inside a session is followed); else the t_oe of the latest GPS
+ephemeris (0x55); else, as a fallback until one of those arrives, the previous
+record's fallback time, the ``gps_week`` given to the constructor (the
+configuration's ``[device] gps_week``), or the host receive time ``rx_time_s``
+(POSIX seconds, the "system week"; one before the GPS epoch, such as a replay's
+clock from 0, gives none). With none of these the record keeps
+``gps_week=None`` and ``time_s=None``. This is the positioner's order
+(:mod:`.positioning`: ephemerides, then a date hint, then the configured week).
+(RTKLIB's ``-WEEK=n`` instead overrides the receiver; here the receiver and its
+ephemerides win and the configured week is a fallback.)
 GPS-UTC comes from GSOF 16 (when flagged valid), else ION/UTC ``delta_t_ls``,
 else the table in :mod:`~markovgps.drivers.gpstime`.
 
@@ -94,6 +99,8 @@ class DcolDecoder:
         # GPS seconds (since the GPS epoch) of the latest GSOF 1/16 or resolved record
         self._ref_s: float | None = None
         self._ephemeris_ref_s: float | None = None
+        # GPS seconds of the latest record resolved from the configured week or host clock
+        self._fallback_ref_s: float | None = None
         self._leap_s: int | None = None  # from GSOF 16
         self._ion_leap_s: int | None = None  # from ION/UTC
 
@@ -250,20 +257,25 @@ class DcolDecoder:
     # -- time ---------------------------------------------------------------
 
     def _resolve_week(self, tow_s: float, rx_time_s: float | None) -> int | None:
-        ref_s = self._ref_s
+        """The record's GPS week from the first reference that exists (module doc)."""
+        ref_s = self._ref_s if self._ref_s is not None else self._ephemeris_ref_s
+        trusted = ref_s is not None
+        if ref_s is None:
+            ref_s = self._fallback_ref_s
         if ref_s is None and self._configured_week is not None:
             ref_s = self._configured_week * SECONDS_PER_WEEK + tow_s
         if ref_s is None and rx_time_s is not None and math.isfinite(rx_time_s):
             gps_s = rx_time_s - GPS_EPOCH_UNIX_S
             ref_s = gps_s + leap_seconds_at_gps(gps_s)
         if ref_s is None:
-            ref_s = self._ephemeris_ref_s
-        if ref_s is None:
             return None
         week = round((ref_s - tow_s) / SECONDS_PER_WEEK)
         if week < 0:
             return None
-        self._ref_s = week * SECONDS_PER_WEEK + tow_s
+        if trusted:
+            self._ref_s = week * SECONDS_PER_WEEK + tow_s
+        else:
+            self._fallback_ref_s = week * SECONDS_PER_WEEK + tow_s
         return week
 
     def _leap(self) -> int | None:

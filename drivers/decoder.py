@@ -85,18 +85,29 @@ class DecoderCounters:
 class StreamDecoder:
     """Bytes of one receiver in, :class:`.epoch.Epoch` / :class:`.sky.Sky` / records out."""
 
-    def __init__(self, device: str, date_hint: date | None = None, *, spp: str = "auto") -> None:
+    def __init__(
+        self,
+        device: str,
+        date_hint: date | None = None,
+        *,
+        spp: str = "auto",
+        gps_week: int | None = None,
+    ) -> None:
+        """``gps_week``: the configured GPS week of RT17 records, the last resort after the
+        stream's own weeks and the date hint (:mod:`.positioning`, :mod:`.dcol`)."""
         if spp not in SPP_MODES:
             raise ValueError(f"spp must be one of {', '.join(SPP_MODES)}, got {spp!r}")
         self.device = device
         self.spp = spp
-        self.positioner = Positioner(device, protocol="rt17-spp", date_hint=date_hint)
+        self.positioner = Positioner(
+            device, protocol="rt17-spp", date_hint=date_hint, gps_week=gps_week
+        )
         self._dcol_has_positions = False
         self.date_hint = date_hint
         self.framer = Framer()
         self.nmea = NmeaAssembler(device, date_hint)
         self.tsip = TsipDecoder(device, date_hint)
-        self.dcol = DcolDecoder(device)
+        self.dcol = DcolDecoder(device, gps_week=gps_week)
         self._unparsed = 0
         self._out_of_range = 0
         self._link_events = 0

@@ -52,9 +52,12 @@ from .trimble_records import RawMeasurementEpoch
 
 logger = logging.getLogger(__name__)
 
+#: What a measurement epoch without a GPS week is told: the three sources of the week.
 WEEK_UNKNOWN = (
-    "the GPS week of the measurements is unknown: no ephemeris has arrived yet; "
-    "give the recording's date (--date YYYY-MM-DD) or the configured GPS week"
+    "the GPS week of the measurements is unknown: no ephemeris has arrived yet, and there is "
+    "no date hint or configured week; give the recording's date (--date YYYY-MM-DD, or a "
+    "'# Date:' header in the recording) or the GPS week ([device] gps_week in the "
+    "configuration, or --gps-week N)"
 )
 
 

@@ -57,6 +57,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="date hint yyyy-mm-dd (overrides the log's '# Date:' header)",
     )
     parser.add_argument(
+        "--gps-week",
+        type=int,
+        default=None,
+        metavar="N",
+        help="GPS week of RT17 measurements until the stream's ephemerides give it "
+        "(after --date; as the daemon's [device] gps_week)",
+    )
+    parser.add_argument(
         "--counters", action="store_true", help="write the decoder's counters to stderr"
     )
     parser.add_argument(
@@ -96,7 +104,10 @@ def run(args: argparse.Namespace) -> int:
     if not path.is_file():
         print(f"markovgps decode: {path}: no such file", file=sys.stderr)
         return 2
-    stream = FixStream(open_session(str(path), args.nav))
+    if args.gps_week is not None and not 0 <= args.gps_week <= 9999:
+        print(f"markovgps decode: --gps-week {args.gps_week}: need 0..9999", file=sys.stderr)
+        return 2
+    stream = FixStream(open_session(str(path), args.nav), gps_week=args.gps_week)
     stream.decoder.spp = "on" if args.spp else "off"
     try:
         stream.open()

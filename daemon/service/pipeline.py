@@ -114,10 +114,11 @@ class Pipeline:
         *,
         silence_timeout_s: float = 5.0,
         on_epoch: Callable[[SmoothedFix], None] | None = None,
+        gps_week: int | None = None,
     ) -> None:
         self.source = source
         self.server = server
-        self.stream = FixStream(source, fix_filter, on_frame=self._on_frame)
+        self.stream = FixStream(source, fix_filter, on_frame=self._on_frame, gps_week=gps_week)
         self.silence_timeout_s = silence_timeout_s
         self.on_epoch = on_epoch
         self.path = source.path

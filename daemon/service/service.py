@@ -132,6 +132,7 @@ class Service:
             self.server,
             self.fix_filter,
             silence_timeout_s=self.cfg.device.silence_timeout_s,
+            gps_week=self.cfg.device.gps_week,
         )
         self.pipeline.start()
 

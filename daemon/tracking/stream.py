@@ -70,12 +70,15 @@ class FixStream:
         keep: Callable[[float | None], bool] | None = None,
         on_frame: Callable[[Frame], None] | None = None,
         on_fix: Callable[[SmoothedFix], None] | None = None,
+        gps_week: int | None = None,
     ) -> None:
+        """``gps_week``: the configured GPS week of measurements without one
+        (``[device] gps_week``; see :class:`StreamDecoder`)."""
         self.source = source
         self.fix_filter = fix_filter
         self.keep = keep
         self.on_fix = on_fix
-        self.decoder = StreamDecoder(source.path)
+        self.decoder = StreamDecoder(source.path, gps_week=gps_week)
         self.decoder.on_frame = on_frame
         self.counters = StreamCounters()
         self.interrupted = False  # run() stopped by Ctrl-C

@@ -67,7 +67,12 @@ def evaluate_session(
     fix_filter = filter_from_config(cfg)
     keep = None if window is None or not window.bounded else WindowCut(window).keeps
     replay = SessionReplay(
-        source, fix_filter, max_epochs=max_epochs, record_steps=smooth, keep=keep
+        source,
+        fix_filter,
+        max_epochs=max_epochs,
+        record_steps=smooth,
+        keep=keep,
+        gps_week=cfg.device.gps_week,
     )
     if truth_spec is None and not source.has_truth:
         raise TruthError(f"{uri}: give --truth (this source does not know its true position)")

@@ -116,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
             max_epochs=args.max_epochs,
             record_steps=args.smooth,
             keep=WindowCut(window).keeps if window.bounded else None,
+            gps_week=cfg.device.gps_week,
         )
         replay.open()
     except MarkovGpsError as exc:

@@ -81,10 +81,13 @@ class SessionReplay:
         max_epochs: int | None = None,
         record_steps: bool = False,
         keep: Callable[[float | None], bool] | None = None,
+        gps_week: int | None = None,
     ) -> None:
         self.fix_filter = fix_filter
         self.max_epochs = max_epochs
-        self.stream = FixStream(source, fix_filter, keep=keep, on_fix=self._on_fix)
+        self.stream = FixStream(
+            source, fix_filter, keep=keep, on_fix=self._on_fix, gps_week=gps_week
+        )
         self.steps: list[FilterStep] = []
         #: With ``record_steps``, per row the index in :attr:`steps` of the step that
         #: produced its fix (None when no step did).
