@@ -380,7 +380,8 @@ def test_dump_round_trips_and_writes_every_key(tmp_path: Path) -> None:
     changed = load_config(
         write(
             tmp_path,
-            '[device]\nuri = "tcp://127.0.0.1:5017"\nsetup = ["10 21 10 03", "0a0b"]\ngps_week = 1800\n'
+            '[device]\nuri = "tcp://127.0.0.1:5017"\nsetup = ["10 21 10 03", "0a0b"]\n'
+            "gps_week = 1800\n"
             '[frame]\nreference = "fixed"\nlat_deg = -33.9\nlon_deg = 151.2\nalt_m = 58.5\n'
             '[motion]\nmodel = "vehicle"\n'
             '[filter.error]\nsource = "calibrated"\n'
