@@ -96,3 +96,40 @@ class GstScaler:
             w = max(w_slow, 1.0 / self._count[a])
             self._log_ref[a] = ref + w * (ls - ref)
         return r
+
+
+def stated_position_variances(
+    r: FloatArray,
+    stated_sigma_m: tuple[float | None, ...] | None,
+    error_var_m2: tuple[float, ...],
+) -> FloatArray:
+    """The white position variances of a filter whose error state is configured, when the
+    receiver states its own (total) position sigmas.
+
+    ``r`` (2 * axes,) is the epoch's R diagonal in the [pos, vel] order of
+    :meth:`GstScaler.variances`; ``stated_sigma_m`` (axes,) the receiver's own 1-sigma per
+    axis (m; None or a non-positive figure where it states nothing); ``error_var_m2``
+    (axes,) the stationary variance of the correlated error the filter's state carries on
+    each axis (m^2, :attr:`markovgps.core.tracker.ErrorComponents.variance_m2`).
+
+    The rule: a receiver's stated sigma estimates its *total* position error, correlated
+    part included. The filter's position row carries the error state u (variance
+    ``error_var_m2``) plus the white row noise r_p, so the total it assumes is
+    ``var_u + r_p``. Where the receiver states more, the white row takes the rest:
+
+        r_p(axis) = max(r_p(axis), sigma_stated(axis)^2 - var_u(axis))
+
+    so that ``var_u + r_p >= sigma_stated^2``: the filter's measurement model never claims
+    a smaller error than the receiver itself states (a single-point fix in urban multipath
+    states 4-30 m; the configured model 1.5 m). A stated sigma below the model's total
+    changes nothing (a receiver that states nothing, or an RTK receiver, keeps today's R);
+    velocity rows are unchanged. Returns a new array.
+    """
+    out = np.array(r, dtype=np.float64)
+    if stated_sigma_m is None:
+        return out
+    for a, s in enumerate(stated_sigma_m):
+        if s is None or not s > 0.0 or not math.isfinite(s):
+            continue
+        out[2 * a] = max(out[2 * a], s * s - error_var_m2[a])
+    return out

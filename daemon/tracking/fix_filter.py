@@ -76,7 +76,7 @@ from markovgps.core.design import BankDesign
 from markovgps.core.errors import ModelError
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import KalmanBank, StepReport
-from markovgps.core.measurement import GstScaler
+from markovgps.core.measurement import GstScaler, stated_position_variances
 from markovgps.core.tracker import Tracker, TrackerDesign, TrackerForward, TrackerStep
 from markovgps.daemon.tracking.fix import FilterReport, FilterStep, FixUncertainty, SmoothedFix
 from markovgps.daemon.tracking.saved_state import SavedState, check_state
@@ -418,6 +418,9 @@ class FixFilter:
         dt = 0.0 if self.last_time_s is None else time_s - self.last_time_s
         self.last_time_s = time_s
         r = self.scaler.variances(gst, dt)
+        if self.tracker_design is not None:
+            err = tuple(e.variance_m2 for e in self.tracker_design.error)
+            r = stated_position_variances(r, gst, err)
         fresh = not self.bank.started
         report = self.engine.step(dt, z, r)
         if self.on_step is not None:
