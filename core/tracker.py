@@ -697,13 +697,21 @@ class Tracker:
         recent = np.array(self._outlying[-rb.break_epochs :])
         self._outlying = []
         spread = np.nanmax(np.abs(recent - np.nanmean(recent, axis=0)), axis=0)
-        if np.nanmax(spread[:2]) > rb.confirm_m:
+        # fixes confirm each other within confirm_m, or within 2 sigma of their white error
+        # when the receiver states a larger one (module docstring, "receiver's scale")
+        confirm_m = max(rb.confirm_m, 2.0 * math.sqrt(max(r[0], r[2])))
+        if np.nanmax(spread[:2]) > confirm_m:
             return "none"
         offset = np.nan_to_num(np.nanmean(recent, axis=0))
         plausible = all(
             abs(offset[a])
             <= 4.0
-            * math.sqrt(self.design.error[a].variance_m2 + self.design.error[a].step_sigma_m ** 2)
+            * math.sqrt(
+                max(
+                    self.design.error[a].variance_m2 + self.design.error[a].step_sigma_m ** 2,
+                    0.0 if math.isnan(r[2 * a]) else r[2 * a],
+                )
+            )
             for a in range(3)
         )
         if plausible:

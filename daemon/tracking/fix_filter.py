@@ -366,8 +366,9 @@ class FixFilter:
         """True when ``epoch``, whose time tag jumped (an outage, a clock step, a bad date),
         is confirmed by the one before it: that epoch jumped to a time within
         ``outage_limit_s`` before this one (two epochs agree on the new time base) and, when
-        both have positions, lies within ``confirm_m`` plus the distance the Doppler speed
-        covers in between (two fixes agree on the new position: the filter restarts from a
+        both have positions, lies within ``confirm_m`` (or 3 x the receiver's stated
+        horizontal sigma, when it states a larger one: :func:`_confirm_allowance_m`) plus
+        the distance the Doppler speed covers in between (two fixes agree on the new position: the filter restarts from a
         confirmed fix, never from the first one it sees). Otherwise ``epoch`` becomes the
         pending candidate (and is held)."""
         assert epoch.time_s is not None
@@ -379,7 +380,8 @@ class FixFilter:
                 return True
             assert self.tracker_design is not None
             dt = epoch.time_s - pending[0]
-            allowed = self.tracker_design.robust.confirm_m + (epoch.speed_mps or 0.0) * dt
+            allowed = _confirm_allowance_m(self.tracker_design.robust.confirm_m, epoch)
+            allowed += (epoch.speed_mps or 0.0) * dt
             if math.hypot(here[0] - there[0], here[1] - there[1]) <= allowed:
                 return True
         self._pending_time = (epoch.time_s, here)
@@ -563,6 +565,19 @@ class FixFilter:
             still_epochs=c.still_epochs if robust else None,
         )
         return SmoothedFix(smoothed, epoch, True, unc, report)
+
+
+def _confirm_allowance_m(confirm_m: float, epoch: Epoch) -> float:
+    """How far apart (m, horizontally) two fixes of a stationary antenna may lie and still
+    confirm each other: ``confirm_m``, or, when the receiver states its sigmas, 3 x the
+    horizontal sigma of their difference, sqrt(2) x hypot(sigma_e, sigma_n) (two
+    independent fixes of this epoch's quality; 3 sigma of a Rayleigh-like distance is its
+    99 % point), whichever is larger."""
+    sig = epoch.sigmas
+    if sig is None or sig.lat_m is None or sig.lon_m is None:
+        return confirm_m
+    stated = math.sqrt(2.0) * math.hypot(sig.lat_m, sig.lon_m)
+    return max(confirm_m, 3.0 * stated) if math.isfinite(stated) else confirm_m
 
 
 def _velocity_sigmas(
