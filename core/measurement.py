@@ -17,6 +17,11 @@ A receiver whose GST is steady gets the configured R; a GST spike to three
 times its usual level makes that epoch's position count 1/9 as much. The
 clip bounds keep one absurd figure from disabling or dominating the filter.
 Velocity variances are not scaled (GST says nothing about Doppler).
+
+That relative policy is the model-matched bank's. The robust tracker (:mod:`.tracker`),
+whose configured error state may be far smaller than a real receiver's error, also takes
+the stated figures as a *floor* of the row's total error, :func:`stated_position_variances`:
+r_pos(axis) = max(r_pos(axis), sigma_stated(axis)^2 - var_u(axis)).
 """
 
 from __future__ import annotations

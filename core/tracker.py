@@ -64,6 +64,18 @@ confirm each other, so this is no single bad fix):
 A single absurd fix is rejected and never moves the estimate; a restart takes its position
 only from fixes that the following epochs confirm.
 
+**The receiver's scale.** The white variance r_p of a position row is the caller's; where
+the receiver states its own sigmas, the daemon sets it by
+:func:`markovgps.core.measurement.stated_position_variances`,
+r_p = max(r_configured, sigma_stated^2 - var_u), so that the row's total error
+var_u + r_p is what the receiver states (a single-point fix in urban multipath: 4-30 m,
+against a configured 1.5 m; the Doppler then carries the position between fixes, and a
+multipath jump the Doppler contradicts is a Huber-weighted row, not an outlier that breaks
+the model). The model-break monitor measures on the same scale: fixes confirm each other
+within max(``confirm_m``, 2 sqrt(r_p)), and an offset is one the error can make when within
+4 sqrt(max(var_u + step_sigma^2, r_p)). A receiver that states nothing has a configured r_p
+of decimetres, below both, and keeps the configured thresholds.
+
 **Innovation matching.** The model is a guess about a receiver nobody calibrated; the
 position innovations say whether it holds. Per axis an exponential average (weight
 ``adapt_gain``) of the Huber-clipped normalised square ``min(t, k)^2`` (expectation about 1

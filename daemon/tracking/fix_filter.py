@@ -52,7 +52,11 @@ Policies (each counted in :class:`FilterCounters`):
   the receiver's clock (or a replay starting its next pass), and the filter
   restarts from that epoch (``clock_resets``), as after an outage.
 * **R**: the configured white variances, scaled per epoch by the receiver's
-  GST figures relative to their own running level (core/measurement.py).
+  GST figures relative to their own running level (core/measurement.py); for
+  the robust tracker, the position rows' white variance is also at least the
+  receiver's stated sigma^2 less the error state's variance
+  (``stated_position_variances``): a receiver's own sigmas (a ``.pos`` file's
+  sdn/sde/sdu, NMEA GST, a computed fix's covariance) are its error scale.
 * **Self-calibration** (``filter.error.source = "adaptive"``): the error models
   are learned while the daemon runs (core/adaptive.py), starting from the
   configured ones; each change is logged, the learned models and their
@@ -368,9 +372,9 @@ class FixFilter:
         ``outage_limit_s`` before this one (two epochs agree on the new time base) and, when
         both have positions, lies within ``confirm_m`` (or 3 x the receiver's stated
         horizontal sigma, when it states a larger one: :func:`_confirm_allowance_m`) plus
-        the distance the Doppler speed covers in between (two fixes agree on the new position: the filter restarts from a
-        confirmed fix, never from the first one it sees). Otherwise ``epoch`` becomes the
-        pending candidate (and is held)."""
+        the distance the Doppler speed covers in between (two fixes agree on the new
+        position: the filter restarts from a confirmed fix, never from the first one it
+        sees). Otherwise ``epoch`` becomes the pending candidate (and is held)."""
         assert epoch.time_s is not None
         pending, self._pending_time = self._pending_time, None
         here = self._horizontal_m(epoch)
