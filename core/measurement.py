@@ -39,6 +39,9 @@ _HYSTERESIS_QUARTERS = 1.0
 
 FloatArray = NDArray[np.float64]
 
+#: The stated sigma sets the white row only beyond this factor over the model's total.
+_STATED_FACTOR = 2.0
+
 
 @dataclass
 class GstScaler:
@@ -124,11 +127,15 @@ def stated_position_variances(
 
         r_p(axis) = max(r_p(axis), sigma_stated(axis)^2 - var_u(axis))
 
-    so that ``var_u + r_p >= sigma_stated^2``: the filter's measurement model never claims
-    a smaller error than the receiver itself states (a single-point fix in urban multipath
-    states 4-30 m; the configured model 1.5 m). A stated sigma below the model's total
-    changes nothing (a receiver that states nothing, or an RTK receiver, keeps today's R);
-    velocity rows are unchanged. Returns a new array.
+    so that ``var_u + r_p = sigma_stated^2``: the filter's measurement model does not claim
+    a much smaller error than the receiver itself states (a single-point fix in urban
+    multipath states 4-30 m; the configured model 1.5 m). It applies only where the stated
+    sigma exceeds the model's total sqrt(var_u + r_p) by more than ``_STATED_FACTOR`` (2):
+    within that factor the configured model explains the receiver (its correlated part in
+    the state, where it belongs; the simulator's honest GST is such a case, and moving its
+    white share into r_p made the city drives worse), and a stated figure is itself
+    uncertain by tens of percent. A receiver that states nothing, an RTK receiver or one
+    the model explains keeps today's R; velocity rows are unchanged. Returns a new array.
     """
     out = np.array(r, dtype=np.float64)
     if stated_sigma_m is None:
@@ -136,5 +143,6 @@ def stated_position_variances(
     for a, s in enumerate(stated_sigma_m):
         if s is None or not s > 0.0 or not math.isfinite(s):
             continue
-        out[2 * a] = max(out[2 * a], s * s - error_var_m2[a])
+        if s * s > _STATED_FACTOR**2 * (error_var_m2[a] + out[2 * a]):
+            out[2 * a] = s * s - error_var_m2[a]
     return out

@@ -67,7 +67,8 @@ only from fixes that the following epochs confirm.
 **The receiver's scale.** The white variance r_p of a position row is the caller's; where
 the receiver states its own sigmas, the daemon sets it by
 :func:`markovgps.core.measurement.stated_position_variances`,
-r_p = max(r_configured, sigma_stated^2 - var_u), so that the row's total error
+r_p = sigma_stated^2 - var_u where the receiver states more than twice the model's
+total, so that the row's total error
 var_u + r_p is what the receiver states (a single-point fix in urban multipath: 4-30 m,
 against a configured 1.5 m; the Doppler then carries the position between fixes, and a
 multipath jump the Doppler contradicts is a Huber-weighted row, not an outlier that breaks

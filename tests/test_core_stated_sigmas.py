@@ -67,6 +67,10 @@ def test_stating_nothing_or_less_than_the_model_keeps_r() -> None:
     r = stated_position_variances(R, (TRUE_SIGMA_M, None, 1.0), var)
     assert r[0] == TRUE_SIGMA_M**2 - var[0]  # the stated total less the error state's
     assert np.array_equal(r[1:], R[1:])  # north unknown, up within the model, velocities
+    # a receiver the model explains (within twice its total sigma) keeps R too
+    model_total_m = np.sqrt(var[0] + R[0])
+    near = stated_position_variances(R, (1.9 * model_total_m,) * 3, var)
+    assert np.array_equal(near, R)
 
 
 def test_a_jump_the_doppler_contradicts_is_downweighted_not_a_restart() -> None:
