@@ -17,6 +17,11 @@ A receiver whose GST is steady gets the configured R; a GST spike to three
 times its usual level makes that epoch's position count 1/9 as much. The
 clip bounds keep one absurd figure from disabling or dominating the filter.
 Velocity variances are not scaled (GST says nothing about Doppler).
+
+That relative policy is the model-matched bank's. The robust tracker (:mod:`.tracker`),
+whose configured error state may be far smaller than a real receiver's error, also takes
+the stated figures as a *floor* of the row's total error, :func:`stated_position_variances`:
+r_pos(axis) = max(r_pos(axis), sigma_stated(axis)^2 - var_u(axis)).
 """
 
 from __future__ import annotations
@@ -33,6 +38,9 @@ from .errors import ModelError
 _HYSTERESIS_QUARTERS = 1.0
 
 FloatArray = NDArray[np.float64]
+
+#: The stated sigma sets the white row only beyond this factor over the model's total.
+_STATED_FACTOR = 2.0
 
 
 @dataclass
@@ -96,3 +104,45 @@ class GstScaler:
             w = max(w_slow, 1.0 / self._count[a])
             self._log_ref[a] = ref + w * (ls - ref)
         return r
+
+
+def stated_position_variances(
+    r: FloatArray,
+    stated_sigma_m: tuple[float | None, ...] | None,
+    error_var_m2: tuple[float, ...],
+) -> FloatArray:
+    """The white position variances of a filter whose error state is configured, when the
+    receiver states its own (total) position sigmas.
+
+    ``r`` (2 * axes,) is the epoch's R diagonal in the [pos, vel] order of
+    :meth:`GstScaler.variances`; ``stated_sigma_m`` (axes,) the receiver's own 1-sigma per
+    axis (m; None or a non-positive figure where it states nothing); ``error_var_m2``
+    (axes,) the stationary variance of the correlated error the filter's state carries on
+    each axis (m^2, :attr:`markovgps.core.tracker.ErrorComponents.variance_m2`).
+
+    The rule: a receiver's stated sigma estimates its *total* position error, correlated
+    part included. The filter's position row carries the error state u (variance
+    ``error_var_m2``) plus the white row noise r_p, so the total it assumes is
+    ``var_u + r_p``. Where the receiver states more, the white row takes the rest:
+
+        r_p(axis) = max(r_p(axis), sigma_stated(axis)^2 - var_u(axis))
+
+    so that ``var_u + r_p = sigma_stated^2``: the filter's measurement model does not claim
+    a much smaller error than the receiver itself states (a single-point fix in urban
+    multipath states 4-30 m; the configured model 1.5 m). It applies only where the stated
+    sigma exceeds the model's total sqrt(var_u + r_p) by more than ``_STATED_FACTOR`` (2):
+    within that factor the configured model explains the receiver (its correlated part in
+    the state, where it belongs; the simulator's honest GST is such a case, and moving its
+    white share into r_p made the city drives worse), and a stated figure is itself
+    uncertain by tens of percent. A receiver that states nothing, an RTK receiver or one
+    the model explains keeps today's R; velocity rows are unchanged. Returns a new array.
+    """
+    out = np.array(r, dtype=np.float64)
+    if stated_sigma_m is None:
+        return out
+    for a, s in enumerate(stated_sigma_m):
+        if s is None or not s > 0.0 or not math.isfinite(s):
+            continue
+        if s * s > _STATED_FACTOR**2 * (error_var_m2[a] + out[2 * a]):
+            out[2 * a] = s * s - error_var_m2[a]
+    return out

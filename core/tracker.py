@@ -64,6 +64,19 @@ confirm each other, so this is no single bad fix):
 A single absurd fix is rejected and never moves the estimate; a restart takes its position
 only from fixes that the following epochs confirm.
 
+**The receiver's scale.** The white variance r_p of a position row is the caller's; where
+the receiver states its own sigmas, the daemon sets it by
+:func:`markovgps.core.measurement.stated_position_variances`,
+r_p = sigma_stated^2 - var_u where the receiver states more than twice the model's
+total, so that the row's total error
+var_u + r_p is what the receiver states (a single-point fix in urban multipath: 4-30 m,
+against a configured 1.5 m; the Doppler then carries the position between fixes, and a
+multipath jump the Doppler contradicts is a Huber-weighted row, not an outlier that breaks
+the model). The model-break monitor measures on the same scale: fixes confirm each other
+within max(``confirm_m``, 2 sqrt(r_p)), and an offset is one the error can make when within
+4 sqrt(max(var_u + step_sigma^2, r_p)). A receiver that states nothing has a configured r_p
+of decimetres, below both, and keeps the configured thresholds.
+
 **Innovation matching.** The model is a guess about a receiver nobody calibrated; the
 position innovations say whether it holds. Per axis an exponential average (weight
 ``adapt_gain``) of the Huber-clipped normalised square ``min(t, k)^2`` (expectation about 1
@@ -697,13 +710,21 @@ class Tracker:
         recent = np.array(self._outlying[-rb.break_epochs :])
         self._outlying = []
         spread = np.nanmax(np.abs(recent - np.nanmean(recent, axis=0)), axis=0)
-        if np.nanmax(spread[:2]) > rb.confirm_m:
+        # fixes confirm each other within confirm_m, or within 2 sigma of their white error
+        # when the receiver states a larger one (module docstring, "receiver's scale")
+        confirm_m = max(rb.confirm_m, 2.0 * math.sqrt(max(r[0], r[2])))
+        if np.nanmax(spread[:2]) > confirm_m:
             return "none"
         offset = np.nan_to_num(np.nanmean(recent, axis=0))
         plausible = all(
             abs(offset[a])
             <= 4.0
-            * math.sqrt(self.design.error[a].variance_m2 + self.design.error[a].step_sigma_m ** 2)
+            * math.sqrt(
+                max(
+                    self.design.error[a].variance_m2 + self.design.error[a].step_sigma_m ** 2,
+                    0.0 if math.isnan(r[2 * a]) else r[2 * a],
+                )
+            )
             for a in range(3)
         )
         if plausible:

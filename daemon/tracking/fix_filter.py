@@ -52,7 +52,11 @@ Policies (each counted in :class:`FilterCounters`):
   the receiver's clock (or a replay starting its next pass), and the filter
   restarts from that epoch (``clock_resets``), as after an outage.
 * **R**: the configured white variances, scaled per epoch by the receiver's
-  GST figures relative to their own running level (core/measurement.py).
+  GST figures relative to their own running level (core/measurement.py); for
+  the robust tracker, the position rows' white variance is also at least the
+  receiver's stated sigma^2 less the error state's variance
+  (``stated_position_variances``): a receiver's own sigmas (a ``.pos`` file's
+  sdn/sde/sdu, NMEA GST, a computed fix's covariance) are its error scale.
 * **Self-calibration** (``filter.error.source = "adaptive"``): the error models
   are learned while the daemon runs (core/adaptive.py), starting from the
   configured ones; each change is logged, the learned models and their
@@ -76,7 +80,7 @@ from markovgps.core.design import BankDesign
 from markovgps.core.errors import ModelError
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import KalmanBank, StepReport
-from markovgps.core.measurement import GstScaler
+from markovgps.core.measurement import GstScaler, stated_position_variances
 from markovgps.core.tracker import Tracker, TrackerDesign, TrackerForward, TrackerStep
 from markovgps.daemon.tracking.fix import FilterReport, FilterStep, FixUncertainty, SmoothedFix
 from markovgps.daemon.tracking.saved_state import SavedState, check_state
@@ -371,10 +375,11 @@ class FixFilter:
         """True when ``epoch``, whose time tag jumped (an outage, a clock step, a bad date),
         is confirmed by the one before it: that epoch jumped to a time within
         ``outage_limit_s`` before this one (two epochs agree on the new time base) and, when
-        both have positions, lies within ``confirm_m`` plus the distance the Doppler speed
-        covers in between (two fixes agree on the new position: the filter restarts from a
-        confirmed fix, never from the first one it sees). Otherwise ``epoch`` becomes the
-        pending candidate (and is held)."""
+        both have positions, lies within ``confirm_m`` (or 3 x the receiver's stated
+        horizontal sigma, when it states a larger one: :func:`_confirm_allowance_m`) plus
+        the distance the Doppler speed covers in between (two fixes agree on the new
+        position: the filter restarts from a confirmed fix, never from the first one it
+        sees). Otherwise ``epoch`` becomes the pending candidate (and is held)."""
         assert epoch.time_s is not None
         pending, self._pending_time = self._pending_time, None
         here = self._horizontal_m(epoch)
@@ -384,7 +389,8 @@ class FixFilter:
                 return True
             assert self.tracker_design is not None
             dt = epoch.time_s - pending[0]
-            allowed = self.tracker_design.robust.confirm_m + (epoch.speed_mps or 0.0) * dt
+            allowed = _confirm_allowance_m(self.tracker_design.robust.confirm_m, epoch)
+            allowed += (epoch.speed_mps or 0.0) * dt
             if math.hypot(here[0] - there[0], here[1] - there[1]) <= allowed:
                 return True
         self._pending_time = (epoch.time_s, here)
@@ -423,6 +429,9 @@ class FixFilter:
         dt = 0.0 if self.last_time_s is None else time_s - self.last_time_s
         self.last_time_s = time_s
         r = self.scaler.variances(gst, dt)
+        if self.tracker_design is not None:
+            err = tuple(e.variance_m2 for e in self.tracker_design.error)
+            r = stated_position_variances(r, gst, err)
         fresh = not self.bank.started
         report = self.engine.step(dt, z, r)
         if self.on_step is not None:
@@ -565,6 +574,19 @@ class FixFilter:
             still_epochs=c.still_epochs if robust else None,
         )
         return SmoothedFix(smoothed, epoch, True, unc, report)
+
+
+def _confirm_allowance_m(confirm_m: float, epoch: Epoch) -> float:
+    """How far apart (m, horizontally) two fixes of a stationary antenna may lie and still
+    confirm each other: ``confirm_m``, or, when the receiver states its sigmas, 3 x the
+    horizontal sigma of their difference, sqrt(2) x hypot(sigma_e, sigma_n) (two
+    independent fixes of this epoch's quality; 3 sigma of a Rayleigh-like distance is its
+    99 % point), whichever is larger."""
+    sig = epoch.sigmas
+    if sig is None or sig.lat_m is None or sig.lon_m is None:
+        return confirm_m
+    stated = math.sqrt(2.0) * math.hypot(sig.lat_m, sig.lon_m)
+    return max(confirm_m, 3.0 * stated) if math.isfinite(stated) else confirm_m
 
 
 def _velocity_sigmas(
