@@ -419,26 +419,41 @@ class TrackerForward:
 
     def axis(self, axis: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
         """(phi (n, n), x_pred (n,), x (n,), P_pred (n, n), P (n, n)) of ``axis``'s block."""
-        start = sum(2 * n + n * (n + 1) for n in self.sizes[:axis])
-        n = self.sizes[axis]
-        m = n * (n + 1) // 2
-        o = self.position_index[axis]
-        v = self.packed[start : start + 2 * n + 2 * m]
-        return (
-            self.phi[o : o + n, o : o + n],
-            v[:n],
-            v[n : 2 * n],
-            _symmetric(v[2 * n : 2 * n + m], n),
-            _symmetric(v[2 * n + m :], n),
-        )
+        n, o = self.sizes[axis], self.position_index[axis]
+        v = self.packed[None, axis_columns(self.sizes, axis)]
+        x_pred, x, P_pred, P = axis_blocks(v, n)
+        return self.phi[o : o + n, o : o + n], x_pred[0], x[0], P_pred[0], P[0]
+
+
+def axis_columns(sizes: tuple[int, ...], axis: int) -> slice:
+    """Where ``axis``'s block lies in :attr:`TrackerForward.packed` (2 n + n (n + 1))."""
+    start = sum(2 * n + n * (n + 1) for n in sizes[:axis])
+    n = sizes[axis]
+    return slice(start, start + 2 * n + n * (n + 1))
+
+
+def axis_blocks(
+    packed: FloatArray, n: int
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """One axis's blocks of T steps, from its :func:`axis_columns` of their packed forward
+    passes, ``packed`` (T, 2 n + n (n + 1)): (x_pred (T, n), x (T, n), P_pred (T, n, n),
+    P (T, n, n)); the states are views of ``packed``, the covariances new arrays rebuilt
+    symmetric from their upper triangles."""
+    m = n * (n + 1) // 2
+    return (
+        packed[:, :n],
+        packed[:, n : 2 * n],
+        _symmetric(packed[:, 2 * n : 2 * n + m], n),
+        _symmetric(packed[:, 2 * n + m :], n),
+    )
 
 
 def _symmetric(upper: FloatArray, n: int) -> FloatArray:
-    """The (n, n) symmetric matrix of its row-major upper triangle ``upper``."""
-    out = np.empty((n, n))
-    iu = np.triu_indices(n)
-    out[iu] = upper
-    out.T[iu] = upper
+    """The (T, n, n) symmetric matrices of their row-major upper triangles ``upper`` (T, m)."""
+    out = np.empty((upper.shape[0], n, n))
+    i, j = np.triu_indices(n)
+    out[:, i, j] = upper
+    out[:, j, i] = upper
     return out
 
 

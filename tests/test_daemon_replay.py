@@ -264,7 +264,7 @@ def test_smoothing_stores_per_axis_not_the_banks_matrices() -> None:
     import tracemalloc
 
     from markovgps.core import riccati
-    from markovgps.daemon.commands.replay.session import FilterStep
+    from markovgps.daemon.tracking.fix import FilterStep
 
     fix_filter = filter_from_config(DEFAULTS)
     design = fix_filter.design

@@ -8,10 +8,11 @@ so a replay gives exactly the fixes the daemon would serve. Each epoch becomes o
 :class:`ReplayRow`: the receiver's fix, the filter's fix and 1-sigma figures, and the true
 position when the source knows it (sim).
 
-With ``record_steps`` every Kalman step is kept as a
-:class:`~markovgps.daemon.tracking.fix.FilterStep` (dt, the measurement vector z, its
-variances R, and the frame z is in), as the filter fed them to its engine (the filter's
-``on_step`` hook), for the fixed-interval smoother (:mod:`.smoother`).
+With ``record_steps`` every Kalman step (a
+:class:`~markovgps.daemon.tracking.fix.FilterStep`: dt, the measurement vector z, its
+variances R, the frame z is in, the tracker's forward pass), as the filter fed them to its
+engine (the filter's ``on_step`` hook), is kept in a :class:`~.steplog.StepLog` (columns, not
+objects) for the fixed-interval smoother (:mod:`.smoother`).
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
-from markovgps.daemon.tracking.fix import FilterStep, SmoothedFix
+from markovgps.daemon.commands.replay.steplog import StepLog
+from markovgps.daemon.tracking.fix import SmoothedFix
 from markovgps.daemon.tracking.fix_filter import FixFilter
 from markovgps.daemon.tracking.stream import FixStream
 from markovgps.drivers.decoder import DecoderCounters
@@ -85,7 +87,7 @@ class SessionReplay:
         self.fix_filter = fix_filter
         self.max_epochs = max_epochs
         self.stream = FixStream(source, fix_filter, keep=keep, on_fix=self._on_fix)
-        self.steps: list[FilterStep] = []
+        self.steps = StepLog()
         #: With ``record_steps``, per row the index in :attr:`steps` of the step that
         #: produced its fix (None when no step did).
         self.row_steps: list[int | None] = []

@@ -37,8 +37,18 @@ from markovgps.core.design import BankDesign
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import gain_schedule, run_schedule
 from markovgps.core.smoother import rts, smooth, smoother_gains
-from markovgps.core.tracker import TrackerDesign
+from markovgps.core.tracker import TrackerDesign, axis_blocks, axis_columns
 from markovgps.daemon.commands.replay.session import ReplayRow
+from markovgps.daemon.commands.replay.steplog import (
+    ACCEPTED,
+    DT,
+    FRAME,
+    PACKED,
+    RESTART,
+    R,
+    StepLog,
+    Z,
+)  # fmt: skip
 from markovgps.daemon.tracking.fix import FilterStep
 
 FloatArray = NDArray[np.float64]
@@ -57,20 +67,31 @@ class SmoothedSteps:
 
 def segments(steps: Sequence[FilterStep]) -> list[range]:
     """Index ranges of ``steps`` between the filter's restarts."""
-    starts = [k for k, s in enumerate(steps) if s.restart or k == 0]
-    ends = [*starts[1:], len(steps)]
+    log = _log(steps)
+    if not log:
+        return []
+    starts = sorted({0, *(int(k) for k in np.flatnonzero(log.flag(range(len(log)), RESTART)))})
+    ends = [*starts[1:], len(log)]
     return [range(a, b) for a, b in zip(starts, ends, strict=True) if b > a]
 
 
-def _measurements(steps: Sequence[FilterStep], frame: LocalFrame) -> FloatArray:
-    """z (T, 6) of ``steps`` in ``frame``; gated steps are all absent."""
-    z = np.array([s.z for s in steps], dtype=np.float64)
-    for k, s in enumerate(steps):
-        if not s.accepted:
+def _log(steps: Sequence[FilterStep]) -> StepLog:
+    """``steps`` as a :class:`StepLog` (itself when it is one)."""
+    return steps if isinstance(steps, StepLog) else StepLog(steps)
+
+
+def _measurements(log: StepLog, rows: range, frame: LocalFrame) -> FloatArray:
+    """z (T, 6) of steps ``rows`` in ``frame``; gated steps are all absent."""
+    z = log.numbers(rows, Z)
+    accepted = log.flag(rows, ACCEPTED)
+    frames = log.ints(rows, FRAME)
+    for k in range(len(rows)):
+        step_frame = log.frame_of(int(frames[k]))
+        if not accepted[k]:
             z[k] = math.nan
-        elif s.frame is not None and s.frame is not frame and not np.isnan(z[k, 0]):
+        elif step_frame is not None and step_frame is not frame and not np.isnan(z[k, 0]):
             up = z[k, 4]
-            lat, lon, alt = s.frame.to_geodetic(z[k, 0], z[k, 2], 0.0 if np.isnan(up) else up)
+            lat, lon, alt = step_frame.to_geodetic(z[k, 0], z[k, 2], 0.0 if np.isnan(up) else up)
             e, n, u = frame.to_enu(lat, lon, alt)
             z[k, 0], z[k, 2], z[k, 4] = float(e), float(n), math.nan if np.isnan(up) else float(u)
     return z
@@ -90,13 +111,15 @@ def _smooth_axis(
 
 
 def smooth_steps(design: BankDesign | TrackerDesign, steps: Sequence[FilterStep]) -> SmoothedSteps:
-    """The RTS smoother over every segment of ``steps`` (see the module docstring).
+    """The RTS smoother over every segment of ``steps`` (see the module docstring; a
+    :class:`StepLog` is read in place, any other sequence copied into one).
 
     The bank is block diagonal over its axes (MODEL.md section 5), so each axis is smoothed
     on its own, one after the other: the stored schedule is n x n per epoch for one axis at a
     time, not the bank's N x N.
     """
-    S = len(steps)
+    log = _log(steps)
+    S = len(log)
     out = np.full((S, 3), math.nan)
     fwd = np.full((S, 3), math.nan)
     sig = np.full((S, 3), math.nan)
@@ -105,22 +128,21 @@ def smooth_steps(design: BankDesign | TrackerDesign, steps: Sequence[FilterStep]
         if isinstance(design, BankDesign)
         else []
     )
-    for seg in segments(steps):
-        part = steps[seg.start : seg.stop]
-        frame = part[0].frame
+    for seg in segments(log):
+        frame = log.frame_of(int(log.ints(range(seg.start, seg.start + 1), FRAME)[0]))
         if frame is None:
             continue
-        if part[0].forward is not None:
-            _smooth_forward(part, frame, out[seg.start : seg.stop], fwd[seg.start : seg.stop],
+        if log.has_forward:
+            _smooth_forward(log, seg, frame, out[seg.start : seg.stop], fwd[seg.start : seg.stop],
                             sig[seg.start : seg.stop])  # fmt: skip
             continue
         assert isinstance(design, BankDesign), "a tracker's steps carry their forward pass"
-        z = _measurements(part, frame)
-        dt_s = np.array([s.dt_s for s in part], dtype=np.float64)
-        r = np.array([s.r for s in part], dtype=np.float64)
-        smoothed = np.empty((len(part), 3))
-        forward = np.empty((len(part), 3))
-        var = np.empty((len(part), 3))
+        z = _measurements(log, seg, frame)
+        dt_s = log.numbers(seg, DT)
+        r = log.numbers(seg, R)
+        smoothed = np.empty((len(seg), 3))
+        forward = np.empty((len(seg), 3))
+        var = np.empty((len(seg), 3))
         for a, axis in enumerate(axes):
             rows = slice(2 * a, 2 * a + 2)
             smoothed[:, a], forward[:, a], var[:, a] = _smooth_axis(
@@ -134,30 +156,38 @@ def smooth_steps(design: BankDesign | TrackerDesign, steps: Sequence[FilterStep]
 
 
 def _smooth_forward(
-    part: Sequence[FilterStep],
+    log: StepLog,
+    seg: range,
     frame: LocalFrame,
     out: FloatArray,
     fwd: FloatArray,
     sig: FloatArray,
 ) -> None:
-    """RTS over the robust tracker's recorded forward pass (core/tracker.py): its
-    down-weighted and rejected rows are in that pass, so the smoother sees what the filter
-    saw. ``out``/``fwd``/``sig`` (len(part), 3) are filled."""
-    steps = [s.forward for s in part]
-    f = [s for s in steps if s is not None]
-    assert len(f) == len(steps)
-    pos_s, pos_f, var_s = (np.empty((len(f), 3)) for _ in range(3))
+    """RTS over the robust tracker's recorded forward pass (core/tracker.py) of steps
+    ``seg``: its down-weighted and rejected rows are in that pass, so the smoother sees what
+    the filter saw. ``out``/``fwd``/``sig`` (len(seg), 3) are filled.
+
+    One axis at a time, from the log's columns: the per-epoch memory is one axis's blocks
+    (Phi, P(k|k-1), P(k|k), Ps: four n x n, three states of n) beside the log itself."""
+    sizes = log.sizes
+    assert sizes is not None
+    pos_s, pos_f, var_s = (np.empty((len(seg), 3)) for _ in range(3))
+    offset = 0
     for a in range(3):  # the state is block-diagonal per axis: one small RTS per axis
-        blocks = [s.axis(a) for s in f]
-        phi, x_pred, x_filt, P_pred, P_filt = (np.array(m) for m in zip(*blocks, strict=True))
+        cols = axis_columns(sizes, a)
+        packed = log.numbers(seg, slice(PACKED + cols.start, PACKED + cols.stop))
+        x_pred, x_filt, P_pred, P_filt = axis_blocks(packed, sizes[a])
+        del packed  # x_pred and x_filt are views of it
+        phi = log.phi_blocks(seg, offset, sizes[a])
         xs, Ps = rts(phi, x_pred, P_pred, x_filt, P_filt)
         pos_s[:, a], pos_f[:, a], var_s[:, a] = xs[:, 0], x_filt[:, 0], Ps[:, 0, 0]
-        del blocks, phi, x_pred, x_filt, P_pred, P_filt, xs, Ps
+        del phi, x_pred, x_filt, P_pred, P_filt, xs, Ps
+        offset += sizes[a]
     # the served sigma's floor (Tracker.reported_position_var_m2) holds for the smoothed
     # one too, at the level of the end of each run of floored steps: a smoothed estimate
     # over a still stretch is a time average over the whole stretch
-    floor = np.array([s.floor_var_m2 for s in f])
-    for k in range(len(f) - 2, -1, -1):
+    floor = log.numbers(seg, slice(-3, None))
+    for k in range(len(seg) - 2, -1, -1):
         run = (floor[k] > 0.0) & (floor[k + 1] > 0.0)
         floor[k, run] = floor[k + 1, run]
     var_s = np.maximum(var_s, floor)
