@@ -18,9 +18,11 @@ filter re-anchors after 10 km) is moved into it through geodetic coordinates (ve
 rows as they are: the frames' rotation is neglected, as the filter does). The smoothed ENU
 positions go back to geodetic with that frame.
 
-Memory: the axes are independent (the bank is block diagonal), so they are smoothed one at
-a time, and the stored schedule and smoother gains are per axis: n x n matrices (n = 4),
-not the bank's 12 x 12.
+Memory: the axes are independent (the bank and the tracker are block diagonal), so they
+are smoothed one at a time, and the stored schedule and smoother gains are per axis: n x n
+matrices (n = 4 or 5), not the full N x N. The steps come as a
+:class:`~.steplog.StepLog` (float64 columns, not per-step objects); the tracker's forward
+pass is read from it one axis's columns at a time.
 """
 
 from __future__ import annotations
