@@ -39,7 +39,7 @@ from markovgps.core.gnss.types import ObservationEpoch
 from ..epoch import Epoch
 from ..gpstime import SECONDS_PER_WEEK
 from ..positioning import ComputedFix, Positioner
-from ..sources.base import Clock, EpochSource, MonotonicClock
+from ..sources.base import Clock, EpochSource, MonotonicClock, due_now
 from ..sources.uri import ReplaySettings
 from .nav import NavData, read_nav
 from .obs import ObsReader
@@ -256,13 +256,8 @@ class RinexSource(EpochSource):
         if self._pending is None:
             self._pending = self._next()
         epoch, due_s = self._pending
-        wait_s = due_s - self._clock.now_s()
-        if wait_s > 0.0:
-            if wait_s > timeout_s:
-                self._clock.wait_s(timeout_s)
-                return None
-            if self._clock.wait_s(wait_s):
-                return None  # interrupted by close()
+        if not due_now(self._clock, due_s, timeout_s):
+            return None
         self._pending = None
         return epoch
 

@@ -75,6 +75,19 @@ class Clock(Protocol):
     def reset(self) -> None: ...
 
 
+def due_now(clock: Clock, due_s: float, timeout_s: float) -> bool:
+    """Pacing of a replay: wait until ``due_s`` (the clock's seconds) if that is within
+    ``timeout_s``; True when the item is due now, False when the wait ended first (the
+    timeout, or ``interrupt()`` from ``close()``)."""
+    wait_s = due_s - clock.now_s()
+    if wait_s <= 0.0:
+        return True
+    if wait_s > timeout_s:
+        clock.wait_s(timeout_s)
+        return False
+    return not clock.wait_s(wait_s)
+
+
 class MonotonicClock:
     """The real clock: ``time.monotonic`` and an interruptible ``threading.Event`` wait."""
 

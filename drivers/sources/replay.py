@@ -40,7 +40,7 @@ from markovgps.core.errors import DeviceError, EndOfSourceError, ProtocolError
 from ..gpsd_log import LogHeader, parse_log_header
 from ..recording import RecordingHeader, RecordingReader, looks_like_recording
 from ..session_files import open_session_file, read_head
-from .base import PTY_LINE, ByteSource, Chunk, Clock, MonotonicClock
+from .base import PTY_LINE, ByteSource, Chunk, Clock, MonotonicClock, due_now
 from .uri import LineSettings, ReplaySettings
 
 log = logging.getLogger(__name__)
@@ -158,13 +158,8 @@ class ReplaySource(ByteSource):
                 self._due_s += delay_s / self._settings.speed
             self._pending = (chunk, self._due_s)
         chunk, due_s = self._pending
-        wait_s = due_s - self._clock.now_s()
-        if wait_s > 0.0:
-            if wait_s > timeout_s:
-                self._clock.wait_s(timeout_s)
-                return None
-            if self._clock.wait_s(wait_s):
-                return None  # interrupted by close()
+        if not due_now(self._clock, due_s, timeout_s):
+            return None
         self._pending = None
         return chunk
 
