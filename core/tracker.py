@@ -32,7 +32,11 @@ its Van Loan exponential (:func:`.models.van_loan`), the fast GM1 by exp(-dt/tau
   its fixes like the ``static`` model (the Singer acceleration of max_accel / 2 over
   every second would random-walk the position by ~0.15 m a step), and the first
   interval whose end is moving is an ordinary Singer step, so a start is no outlier. The
-  vertical axis follows the horizontal detector (NMEA gives no climb rate).
+  vertical axis follows the horizontal detector (NMEA gives no climb rate). When motion
+  resumes, an axis that measures no velocity restarts its error state: standing, the held
+  position and the error were told apart only by their priors, and moving without a
+  velocity the fixes alone carry the position (else a car's height drifts by metres from
+  stop to stop).
 * error (MODEL.md section 2, plus a fast part), each optional:
   - slow GM2 ``[u, u']``, u'' + 2 beta u' + beta^2 u = w (beta, sigma_u);
   - fast GM1 ``[g]``, g' = -g / tau_f + w, stationary sigma_f.
@@ -51,6 +55,24 @@ own normalised innovation ``t = |y| / sqrt(h P h^T + r)``:
   least squares at one iteration). A position row's rejection threshold is measured on
   ``S + step_sigma^2``, so that a normal error step of the receiver is down-weighted, not
   discarded, even when the receiver smooths its fixes internally and r_p is centimetres.
+
+**The Doppler velocity's own tests** (before its rows are applied; r << S for a Doppler
+row, so down-weighting it by r / w would change nothing: a bad one must be caught or it
+moves the state in full). A velocity row is not taken when
+
+* it is *impossible*: |z_v - v_prev| > max_accel * dt + 4 sqrt(P_vv,prev + r_v), a change
+  no vehicle makes between two epochs (v_prev, P_vv,prev: the last posterior);
+* or the epoch's *position contradicts* it: with y = (y_p, y_v) and S their joint 2 x 2
+  innovation covariance, the position's innovation given the Doppler,
+  y_p|v = y_p - S_pv / S_vv y_v (variance S_pp - S_pv^2 / S_vv), exceeds
+  ``contradict_sigma`` while y_p alone is within ``huber_k``: the fix shows the motion
+  predicted without the Doppler, not the displacement the Doppler implies. A real
+  braking moves both rows together as the Singer covariance links them, and passes.
+
+A receiver solves its three velocity components at once, so a bad horizontal component
+discards the epoch's whole Doppler solution. After ``break_epochs`` consecutive rejected
+Doppler velocities that agree with one another as a vehicle can, the estimate is what is
+wrong: the velocity restarts from them (counted in ``reinits``).
 
 **Model-break monitor.** An epoch whose position rows are outlying (``t > k_break`` on any
 axis) is remembered with its innovation. After ``break_epochs`` consecutive outlying epochs
@@ -259,6 +281,7 @@ class Robustness:
     adapt_gain: float = 0.02
     adapt_rate: float = 0.1
     still_sigma: float = 3.0
+    contradict_sigma: float = 3.5
 
 
 @dataclass(frozen=True)
@@ -268,6 +291,11 @@ class TrackerDesign:
     motion: tuple[Motion, Motion, Motion]
     error: tuple[ErrorComponents, ErrorComponents, ErrorComponents]
     robust: Robustness = field(default_factory=Robustness)
+
+    @property
+    def step_var_m2(self) -> FloatArray:
+        """The error steps' variance per axis (3,), m^2: ``step_sigma_m^2``."""
+        return np.array([e.step_sigma_m**2 for e in self.error])
 
     @property
     def n_per_axis(self) -> tuple[int, ...]:
@@ -495,6 +523,7 @@ class Tracker:
         self._span_s = 0.0  # time since the last restart (s)
         self._still_span_s = 0.0  # time standing still without a break (s)
         self._stepped = np.zeros(3, dtype=bool)  # axes whose error state restarted since
+        self._rejected_doppler: list[list[float]] = [[], [], []]  # per axis, m/s
         self._pos_rows = [
             [design.offsets[a], *design.error_rows(a)] for a in range(3)
         ]  # the dense states each position row sums
@@ -521,16 +550,36 @@ class Tracker:
         """Add ``delta_m`` (3,) to the position estimates (a change of the frame's origin)."""
         self.x[self.design.position_index] += delta_m
 
+    def _resume_unmeasured(self, z: FloatArray) -> None:
+        """Motion resumes after standing still: on each ``kinematic`` axis that measures no
+        velocity this epoch (NMEA gives no climb rate), the error state restarts from its
+        stationary law. Standing, the position held and the error were told apart only by
+        their priors; moving without a velocity, the fixes alone carry the position, and an
+        error estimate formed while standing would be served as a correction the data do
+        not support (the height of a car would drift by metres from stop to stop)."""
+        for a in range(3):
+            vi = self.design.velocity_index(a)
+            if (
+                vi is None
+                or not math.isnan(z[2 * a + 1])
+                or self.design.motion[a].kind is not MotionKind.KINEMATIC
+            ):
+                continue
+            self._reset_error_axis(a)
+
+    def _reset_error_axis(self, a: int) -> None:
+        s = self.design.error_slice(a)
+        if s.stop == s.start:
+            return
+        self.x[s] = 0.0
+        self.P[s, :] = 0.0
+        self.P[:, s] = 0.0
+        self.P[s, s] = self.design.error[a].prior()
+
     def reset_error_state(self) -> None:
         """The error states back to their stationary law, uncorrelated with the rest."""
         for a in range(3):
-            s = self.design.error_slice(a)
-            if s.stop == s.start:
-                continue
-            self.x[s] = 0.0
-            self.P[s, :] = 0.0
-            self.P[:, s] = 0.0
-            self.P[s, s] = self.design.error[a].prior()
+            self._reset_error_axis(a)
 
     def transition(
         self, dt_s: float, still_mps: float | None = None
@@ -590,6 +639,7 @@ class Tracker:
         restart = not self.started or dt_s > self.outage_limit_s
         N = self.design.n_states
         still = self._still_bound(z, r)
+        v_prev = self._velocity_posterior()
         if restart:
             pos = np.array([0.0 if math.isnan(z[2 * a]) else z[2 * a] for a in range(3)])
             self.reset(pos)
@@ -598,6 +648,8 @@ class Tracker:
         else:
             phi, q = self.transition(dt_s, still)
             self._span_s += dt_s
+            if still is None and self._still_span_s > 0.0:
+                self._resume_unmeasured(z)
             self._still_span_s = self._still_span_s + dt_s if still is not None else 0.0
             self.x = phi @ self.x
             self.P = phi @ self.P @ phi.T + q
@@ -610,9 +662,14 @@ class Tracker:
         x_pred, P_pred = self.x.copy(), self.P.copy()
         y_all, t_all, w_all = np.zeros(6), np.full(6, -1.0), np.zeros(6)
         rb = self.design.robust
+        bad_doppler = set() if restart else self._bad_doppler(dt_s, z, r, v_prev)
         for a in range(3):
             vi = self.design.velocity_index(a)
             if vi is not None and not math.isnan(z[2 * a + 1]):
+                if a in bad_doppler:
+                    t_all[2 * a + 1] = math.inf
+                    self.counters.rejected_velocity += 1
+                    continue
                 margin = self.design.motion[a].max_accel_mps2 * max(dt_s, 1.0)
                 y, t, w = self._robust_update([vi], z[2 * a + 1], r[2 * a + 1], margin, 0.0)
                 y_all[2 * a + 1], t_all[2 * a + 1], w_all[2 * a + 1] = y, t, w
@@ -620,6 +677,8 @@ class Tracker:
                     self.counters.rejected_velocity += 1
                 elif w < 1.0:
                     self.counters.downweighted_velocity += 1
+        if not restart:
+            self._watch_velocity(dt_s, z, r, w_all)
         step_var = [self.design.error[a].step_sigma_m ** 2 for a in range(3)]
         measured = [not math.isnan(z[2 * a]) for a in range(3)]
         # the position rows: tested first against the same prediction, then applied
@@ -667,8 +726,15 @@ class Tracker:
         the past, so in P every step counts as a new, independent sample of the error, and
         after n steps the position's variance is about sigma_u^2 / n: far below what
         averaging a slowly correlated error can give. The floor bounds what is claimed, not
-        the gain (raising P itself would make the estimate follow the raw fixes)."""
-        return np.maximum(np.diag(self.position_cov_m2), self.position_var_floor_m2)
+        the gain (raising P itself would make the estimate follow the raw fixes).
+
+        On top, every axis reports its error steps' variance ``step_sigma_m^2``
+        (:attr:`TrackerDesign.step_var_m2`): the state does not carry the steps, and the
+        error's level may have moved by one since the estimate last saw it."""
+        return (
+            np.maximum(np.diag(self.position_cov_m2), self.position_var_floor_m2)
+            + self.design.step_var_m2
+        )
 
     @property
     def position_var_floor_m2(self) -> FloatArray:
@@ -696,6 +762,104 @@ class Tracker:
         else:
             q = max(self.q_pos_m2_per_s[axis], 1e-4) * factor
             self.q_pos_m2_per_s[axis] = 0.0 if q <= 1e-4 else min(100.0, q)
+
+    def _velocity_posterior(self) -> list[tuple[float, float] | None]:
+        """Per axis (v, P_vv) of the last posterior (m/s, m^2/s^2), None without a velocity."""
+        out: list[tuple[float, float] | None] = []
+        for a in range(3):
+            vi = self.design.velocity_index(a)
+            out.append(None if vi is None else (float(self.x[vi]), float(self.P[vi, vi])))
+        return out
+
+    def _bad_doppler(
+        self, dt_s: float, z: FloatArray, r: FloatArray, v_prev: list[tuple[float, float] | None]
+    ) -> set[int]:
+        """The axes whose Doppler velocity this epoch is not taken, by two tests:
+
+        * impossible: between two epochs the velocity changes by at most
+          ``max_accel * dt``, so |z_v - v_prev| > max_accel * dt + 4 sqrt(P_vv,prev + r_v)
+          (``v_prev``: the last posterior per axis, :meth:`_velocity_posterior`) is no
+          manoeuvre;
+        * contradicted by this epoch's position (:meth:`_doppler_contradicted`).
+
+        A receiver solves its three velocity components together, so a bad horizontal
+        component discards the whole epoch's Doppler (all axes); a bad vertical one (its
+        acceleration bound is an eighth of the horizontal) only the vertical row."""
+        bad = set()
+        for a in range(3):
+            prev, vi = v_prev[a], self.design.velocity_index(a)
+            if prev is None or vi is None or math.isnan(z[2 * a + 1]):
+                continue
+            bound = self.design.motion[a].max_accel_mps2 * dt_s + 4.0 * math.sqrt(
+                prev[1] + r[2 * a + 1]
+            )
+            if abs(z[2 * a + 1] - prev[0]) > bound or self._doppler_contradicted(a, vi, z, r):
+                bad.add(a)
+        return {0, 1, 2} if bad & {0, 1} else bad
+
+    def _watch_velocity(self, dt_s: float, z: FloatArray, r: FloatArray, w: FloatArray) -> None:
+        """The velocity's model-break monitor: after ``break_epochs`` consecutive epochs whose
+        Doppler velocity on an axis was rejected (weight ``w`` 0), while
+        those Doppler velocities agree with one another as a vehicle can (each within
+        ``max_accel * dt + 4 sqrt(2 r_v)`` of the one before), the estimate is what is
+        wrong: the axis's velocity restarts from the Doppler (v = z_v, P_vv = r_v) and its
+        acceleration from its prior (one of ``reinits`` per epoch)."""
+        rb = self.design.robust
+        restarted = False
+        for a in range(3):
+            vi = self.design.velocity_index(a)
+            if vi is None or math.isnan(z[2 * a + 1]):
+                self._rejected_doppler[a] = []
+                continue
+            if w[2 * a + 1] > 0.0:
+                self._rejected_doppler[a] = []
+                continue
+            run = self._rejected_doppler[a]
+            bound = self.design.motion[a].max_accel_mps2 * dt_s + 4.0 * math.sqrt(2 * r[2 * a + 1])
+            if run and abs(z[2 * a + 1] - run[-1]) > bound:
+                run.clear()
+            run.append(float(z[2 * a + 1]))
+            if len(run) < rb.break_epochs:
+                continue
+            run.clear()
+            restarted = True
+            block = slice(vi, self.design.offsets[a] + self.design.motion[a].n_states)
+            self.x[block] = 0.0
+            self.P[block, :] = 0.0
+            self.P[:, block] = 0.0
+            self.P[block, block] = self.design.motion[a].prior()[1:, 1:]
+            self.x[vi] = z[2 * a + 1]
+            self.P[vi, vi] = r[2 * a + 1]
+        self.counters.reinits += restarted
+
+    def _doppler_contradicted(self, axis: int, vi: int, z: FloatArray, r: FloatArray) -> bool:
+        """True when this epoch's position row contradicts the Doppler velocity of ``axis``
+        and agrees with the motion predicted without it: a Doppler outlier, not a manoeuvre.
+
+        With y = (y_p, y_v) the position and velocity innovations and S their 2 x 2
+        covariance (S_pp = h_p P h_p^T + r_p, S_pv = h_p P e_v, S_vv = P_vv + r_v), the
+        position's innovation given the Doppler is y_p|v = y_p - S_pv / S_vv y_v, of
+        variance S_p|v = S_pp - S_pv^2 / S_vv. A real braking or acceleration moves both
+        rows as the Singer covariance links them (y_p|v small); a bad Doppler velocity
+        implies a displacement the position does not show:
+        |y_p|v| / sqrt(S_p|v) > ``contradict_sigma`` while |y_p| / sqrt(S_pp) <= ``huber_k``.
+        A receiver whose stated position sigmas are metres (urban multipath) cannot
+        contradict a Doppler velocity this way, and keeps it."""
+        if math.isnan(z[2 * axis]):
+            return False
+        rows = self._pos_rows[axis]
+        P = self.P
+        y_p = z[2 * axis] - float(sum(self.x[i] for i in rows))
+        y_v = z[2 * axis + 1] - float(self.x[vi])
+        s_pp = float(P[np.ix_(rows, rows)].sum()) + r[2 * axis] * self.r_scale[axis]
+        s_pv = float(P[rows, vi].sum())
+        s_vv = float(P[vi, vi]) + r[2 * axis + 1]
+        rb = self.design.robust
+        if y_p * y_p > rb.huber_k**2 * s_pp:
+            return False
+        s_cond = s_pp - s_pv * s_pv / s_vv
+        y_cond = y_p - s_pv / s_vv * y_v
+        return bool(s_cond > 0.0 and y_cond * y_cond > rb.contradict_sigma**2 * s_cond)
 
     def _robust_update(
         self, rows: list[int], z: float, r: float, margin: float, extra_var: float

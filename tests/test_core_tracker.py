@@ -69,8 +69,58 @@ def test_one_absurd_fix_or_doppler_does_not_move_the_estimate() -> None:
         tr.step(1.0, _z(pos, vel), R)
         if k in (40, 45):
             assert np.all(np.abs(tr.position_m - before) < 0.5), k
-    assert tr.counters.rejected_position == 3 and tr.counters.rejected_velocity == 1
+    # the bad Doppler solution discards the epoch's three velocity rows (one solution)
+    assert tr.counters.rejected_position == 3 and tr.counters.rejected_velocity == 3
     assert tr.counters.reinits == 0
+
+
+def test_a_doppler_outlier_the_positions_contradict_is_rejected() -> None:
+    """Standing still, a Doppler velocity of 5 m/s is within what a car can do in a second
+    (8 m/s^2), but the next fix shows no displacement: the velocity row is rejected and the
+    estimate stays; a real start, whose fixes move with the Doppler, is taken."""
+    rng = np.random.default_rng(5)
+    tr = Tracker(_design(MotionKind.KINEMATIC))
+    for k in range(40):
+        pos = rng.normal(0.0, SIGMA_P_M, 3)
+        vel = rng.normal(0.0, SIGMA_V_MPS, 3)
+        if k == 30:
+            vel = vel + np.array([5.0, 0.0, 0.0])
+        before = tr.position_m.copy()
+        step = tr.step(1.0, _z(pos, vel), R)
+        if k == 30:
+            assert step.weight[1] == 0.0
+            assert abs(tr.position_m[0] - before[0]) < 0.5
+    assert tr.counters.rejected_velocity == 3  # the epoch's Doppler solution, all axes
+    x, v = _braking_drive()
+    start = Tracker(_design(MotionKind.KINEMATIC))
+    for k in range(len(x)):
+        pos = np.array([x[k], 0.0, 0.0]) + rng.normal(0.0, SIGMA_P_M, 3)
+        vel = np.array([v[k], 0.0, 0.0]) + rng.normal(0.0, SIGMA_V_MPS, 3)
+        assert start.step(1.0, _z(pos, vel), R).weight[1] == 1.0, k
+    assert start.counters.rejected_velocity == 0
+
+
+def test_a_wrong_velocity_estimate_restarts_from_agreeing_dopplers() -> None:
+    """When the filter's velocity is wrong (here set so), the Doppler velocities look
+    impossible; three that agree with one another restart the velocity from them."""
+    rng = np.random.default_rng(6)
+    design = _design(MotionKind.KINEMATIC)
+    tr = Tracker(design)
+    speed = np.array([10.0, 0.0, 0.0])  # driving east, so the stillness detector is off
+
+    def step(k: int) -> None:
+        pos = speed * k + rng.normal(0.0, SIGMA_P_M, 3)
+        tr.step(1.0, _z(pos, speed + rng.normal(0.0, SIGMA_V_MPS, 3)), R)
+
+    for k in range(30):
+        step(k)
+    vi = design.velocity_index(0)
+    assert vi is not None and tr.counters.reinits == 0
+    tr.x[vi] = 40.0
+    for k in range(30, 30 + design.robust.break_epochs):
+        step(k)
+    assert tr.counters.reinits == 1
+    assert abs(tr.velocity_mps[0] - 10.0) < 5.0 * SIGMA_V_MPS
 
 
 def test_a_confirmed_jump_restarts_at_once() -> None:

@@ -22,6 +22,7 @@ from markovgps.daemon.config import (
     DEFAULTS,
     ConfigInvalidError,
     ConfigProblem,
+    ErrorAxisConfig,
     Overrides,
     apply_overrides,
     dump_config,
@@ -352,12 +353,14 @@ def test_fixed_frame_needs_its_position(tmp_path: Path) -> None:
 
 
 def test_paper_velocity_with_alpha_equal_beta_is_refused(tmp_path: Path) -> None:
-    text = '[measurement]\nvelocity = "paper"\n[motion]\nalpha_per_s = 0.01\n'
+    beta = ErrorAxisConfig().beta_per_s  # the default error's rate, on every axis
+    text = f'[measurement]\nvelocity = "paper"\n[motion]\nalpha_per_s = {beta}\n'
     problems = problems_of(write(tmp_path, text))
     assert {p.key for p in problems} == {"motion.alpha_per_s"}
     assert len(problems) == 3  # one per axis
     # with a Doppler velocity the same rates are fine
-    assert load_config(write(tmp_path, "[motion]\nalpha_per_s = 0.01\n")).motion.alpha_per_s == 0.01
+    same = load_config(write(tmp_path, f"[motion]\nalpha_per_s = {beta}\n"))
+    assert same.motion.alpha_per_s == beta
 
 
 def test_unreadable_and_malformed_files(tmp_path: Path) -> None:

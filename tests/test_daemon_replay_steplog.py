@@ -96,7 +96,7 @@ def test_smoothing_from_the_log_is_the_per_step_smoother() -> None:
         unfloored = floor.max(axis=1) == 0.0
         np.testing.assert_allclose(
             result.sigma_m[seg.start : seg.stop][unfloored],
-            np.sqrt(var[unfloored]),
+            np.sqrt(var[unfloored] + tracker.design.step_var_m2),  # + the steps
             rtol=1e-12,
         )
         assert np.all(result.sigma_m[seg.start : seg.stop] ** 2 >= floor * (1 - 1e-12))

@@ -135,8 +135,9 @@ def smooth_steps(design: BankDesign | TrackerDesign, steps: Sequence[FilterStep]
         if frame is None:
             continue
         if log.has_forward:
+            step_var = design.step_var_m2 if isinstance(design, TrackerDesign) else np.zeros(3)
             _smooth_forward(log, seg, frame, out[seg.start : seg.stop], fwd[seg.start : seg.stop],
-                            sig[seg.start : seg.stop])  # fmt: skip
+                            sig[seg.start : seg.stop], step_var)  # fmt: skip
             continue
         assert isinstance(design, BankDesign), "a tracker's steps carry their forward pass"
         z = _measurements(log, seg, frame)
@@ -164,10 +165,13 @@ def _smooth_forward(
     out: FloatArray,
     fwd: FloatArray,
     sig: FloatArray,
+    step_var_m2: FloatArray,
 ) -> None:
     """RTS over the robust tracker's recorded forward pass (core/tracker.py) of steps
     ``seg``: its down-weighted and rejected rows are in that pass, so the smoother sees what
-    the filter saw. ``out``/``fwd``/``sig`` (len(seg), 3) are filled.
+    the filter saw. ``out``/``fwd``/``sig`` (len(seg), 3) are filled; the sigmas include
+    the error steps' variance ``step_var_m2`` (3,) as the served ones do
+    (``Tracker.reported_position_var_m2``).
 
     One axis at a time, from the log's columns: the per-epoch memory is one axis's blocks
     (Phi, P(k|k-1), P(k|k), Ps: four n x n, three states of n) beside the log itself."""
@@ -192,7 +196,7 @@ def _smooth_forward(
     for k in range(len(seg) - 2, -1, -1):
         run = (floor[k] > 0.0) & (floor[k + 1] > 0.0)
         floor[k, run] = floor[k + 1, run]
-    var_s = np.maximum(var_s, floor)
+    var_s = np.maximum(var_s, floor) + step_var_m2
     for target, x in ((out, pos_s), (fwd, pos_f)):
         lat, lon, alt = frame.to_geodetic(x[:, 0], x[:, 1], x[:, 2])
         target[:] = np.column_stack((lat, lon, alt))
