@@ -60,8 +60,9 @@ own normalised innovation ``t = |y| / sqrt(h P h^T + r)``:
 row, so down-weighting it by r / w would change nothing: a bad one must be caught or it
 moves the state in full). A velocity row is not taken when
 
-* it is *impossible*: |z_v - v_prev| > max_accel * dt + 4 sqrt(P_vv,prev + r_v), a change
-  no vehicle makes between two epochs (v_prev, P_vv,prev: the last posterior);
+* it is *impossible*: |z_v - v_prev| > max_accel * dt + b sqrt(P_vv,prev + r_v), a change
+  no vehicle makes between two epochs (v_prev, P_vv,prev: the last posterior; b is
+  ``doppler_bound_sigma``, 4);
 * or the epoch's *position contradicts* it: with y = (y_p, y_v) and S their joint 2 x 2
   innovation covariance, the position's innovation given the Doppler,
   y_p|v = y_p - S_pv / S_vv y_v (variance S_pp - S_pv^2 / S_vv), exceeds
@@ -282,6 +283,7 @@ class Robustness:
     adapt_rate: float = 0.1
     still_sigma: float = 3.0
     contradict_sigma: float = 3.5
+    doppler_bound_sigma: float = 4.0
 
 
 @dataclass(frozen=True)
@@ -666,8 +668,10 @@ class Tracker:
         for a in range(3):
             vi = self.design.velocity_index(a)
             if vi is not None and not math.isnan(z[2 * a + 1]):
-                if a in bad_doppler:
-                    t_all[2 * a + 1] = math.inf
+                if a in bad_doppler:  # recorded as a rejected row: its y and t, weight 0
+                    y = float(z[2 * a + 1] - self.x[vi])
+                    y_all[2 * a + 1] = y
+                    t_all[2 * a + 1] = abs(y) / math.sqrt(self.P[vi, vi] + r[2 * a + 1])
                     self.counters.rejected_velocity += 1
                     continue
                 margin = self.design.motion[a].max_accel_mps2 * max(dt_s, 1.0)
@@ -777,8 +781,8 @@ class Tracker:
         """The axes whose Doppler velocity this epoch is not taken, by two tests:
 
         * impossible: between two epochs the velocity changes by at most
-          ``max_accel * dt``, so |z_v - v_prev| > max_accel * dt + 4 sqrt(P_vv,prev + r_v)
-          (``v_prev``: the last posterior per axis, :meth:`_velocity_posterior`) is no
+          ``max_accel * dt``, so |z_v - v_prev| > max_accel * dt
+          + ``doppler_bound_sigma`` sqrt(P_vv,prev + r_v) (``v_prev``: the last posterior per axis, :meth:`_velocity_posterior`) is no
           manoeuvre;
         * contradicted by this epoch's position (:meth:`_doppler_contradicted`).
 
@@ -790,18 +794,22 @@ class Tracker:
             prev, vi = v_prev[a], self.design.velocity_index(a)
             if prev is None or vi is None or math.isnan(z[2 * a + 1]):
                 continue
-            bound = self.design.motion[a].max_accel_mps2 * dt_s + 4.0 * math.sqrt(
+            bound = self.design.motion[a].max_accel_mps2 * dt_s + self._noise_bound(
                 prev[1] + r[2 * a + 1]
             )
             if abs(z[2 * a + 1] - prev[0]) > bound or self._doppler_contradicted(a, vi, z, r):
                 bad.add(a)
         return {0, 1, 2} if bad & {0, 1} else bad
 
+    def _noise_bound(self, var: float) -> float:
+        """``doppler_bound_sigma`` sigmas of a velocity difference of variance ``var``, m/s."""
+        return self.design.robust.doppler_bound_sigma * math.sqrt(var)
+
     def _watch_velocity(self, dt_s: float, z: FloatArray, r: FloatArray, w: FloatArray) -> None:
         """The velocity's model-break monitor: after ``break_epochs`` consecutive epochs whose
         Doppler velocity on an axis was rejected (weight ``w`` 0), while
         those Doppler velocities agree with one another as a vehicle can (each within
-        ``max_accel * dt + 4 sqrt(2 r_v)`` of the one before), the estimate is what is
+        ``max_accel * dt + doppler_bound_sigma sqrt(2 r_v)`` of the one before), the estimate is what is
         wrong: the axis's velocity restarts from the Doppler (v = z_v, P_vv = r_v) and its
         acceleration from its prior (one of ``reinits`` per epoch)."""
         rb = self.design.robust
@@ -815,7 +823,9 @@ class Tracker:
                 self._rejected_doppler[a] = []
                 continue
             run = self._rejected_doppler[a]
-            bound = self.design.motion[a].max_accel_mps2 * dt_s + 4.0 * math.sqrt(2 * r[2 * a + 1])
+            bound = self.design.motion[a].max_accel_mps2 * dt_s + self._noise_bound(
+                2 * r[2 * a + 1]
+            )
             if run and abs(z[2 * a + 1] - run[-1]) > bound:
                 run.clear()
             run.append(float(z[2 * a + 1]))

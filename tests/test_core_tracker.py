@@ -3,6 +3,8 @@ fix never moves the estimate, a static antenna smooths without a singular matrix
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from markovgps.core.models import ErrorModel
@@ -224,3 +226,16 @@ def test_error_steps_never_make_a_static_sigma_collapse() -> None:
     served = tr.reported_position_var_m2
     assert np.all(served >= floor * (1 - 1e-12))
     assert np.all(np.diag(tr.position_cov_m2) < floor)  # the floor is what holds here
+
+
+def test_a_dropped_doppler_is_reported_as_a_finite_rejected_row() -> None:
+    """The step's report (its NIS goes into the MARKOVGPS JSON) stays finite when a Doppler
+    velocity is dropped by its own tests."""
+    rng = np.random.default_rng(7)
+    tr = Tracker(_design(MotionKind.KINEMATIC))
+    for k in range(20):
+        vel = rng.normal(0.0, SIGMA_V_MPS, 3) + (np.array([170.0, 0.0, 0.0]) if k == 15 else 0.0)
+        step = tr.step(1.0, _z(rng.normal(0.0, SIGMA_P_M, 3), vel), R)
+        if k == 15:
+            assert step.weight[1] == 0.0 and step.t[1] > 8.0
+        assert math.isfinite(step.nis), k
