@@ -782,8 +782,8 @@ class Tracker:
 
         * impossible: between two epochs the velocity changes by at most
           ``max_accel * dt``, so |z_v - v_prev| > max_accel * dt
-          + ``doppler_bound_sigma`` sqrt(P_vv,prev + r_v) (``v_prev``: the last posterior per axis, :meth:`_velocity_posterior`) is no
-          manoeuvre;
+          + ``doppler_bound_sigma`` sqrt(P_vv,prev + r_v) is no manoeuvre (``v_prev``:
+          the last posterior per axis, :meth:`_velocity_posterior`);
         * contradicted by this epoch's position (:meth:`_doppler_contradicted`).
 
         A receiver solves its three velocity components together, so a bad horizontal
@@ -807,10 +807,10 @@ class Tracker:
 
     def _watch_velocity(self, dt_s: float, z: FloatArray, r: FloatArray, w: FloatArray) -> None:
         """The velocity's model-break monitor: after ``break_epochs`` consecutive epochs whose
-        Doppler velocity on an axis was rejected (weight ``w`` 0), while
-        those Doppler velocities agree with one another as a vehicle can (each within
-        ``max_accel * dt + doppler_bound_sigma sqrt(2 r_v)`` of the one before), the estimate is what is
-        wrong: the axis's velocity restarts from the Doppler (v = z_v, P_vv = r_v) and its
+        Doppler velocity on an axis was rejected (weight ``w`` 0), while those Doppler
+        velocities agree with one another as a vehicle can (each within
+        ``max_accel * dt + doppler_bound_sigma sqrt(2 r_v)`` of the one before), the
+        estimate is what is wrong: the axis's velocity restarts from the Doppler (v = z_v, P_vv = r_v) and its
         acceleration from its prior (one of ``reinits`` per epoch)."""
         rb = self.design.robust
         restarted = False
