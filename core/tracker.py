@@ -810,8 +810,9 @@ class Tracker:
         Doppler velocity on an axis was rejected (weight ``w`` 0), while those Doppler
         velocities agree with one another as a vehicle can (each within
         ``max_accel * dt + doppler_bound_sigma sqrt(2 r_v)`` of the one before), the
-        estimate is what is wrong: the axis's velocity restarts from the Doppler (v = z_v, P_vv = r_v) and its
-        acceleration from its prior (one of ``reinits`` per epoch)."""
+        estimate is what is wrong: the axis's velocity restarts from the Doppler
+        (v = z_v, P_vv = r_v) and its acceleration from its prior (one of ``reinits`` per
+        epoch)."""
         rb = self.design.robust
         restarted = False
         for a in range(3):
