@@ -24,8 +24,10 @@ Cases:
   against their own mean (a static antenna without a surveyed point);
 * ``geonet_*``: single-point fixes of the two GEONET RINEX sessions against their headers'
   APPROX POSITION; ``nagoya_static_rinex``: the mosaic-X5 RINEX against rover_position.txt;
-* ``sim_{drive,walk}_{default,vehicle}``: ``sim:?motion=M&seed=S`` for 1 h, seeds 1-3,
-  pooled (the RMS over all epochs of all seeds; p95 and worst of the pooled errors);
+* ``sim_{drive,walk}_{default,vehicle}``, ``sim_static_default``: ``sim:?motion=M&seed=S``
+  for 1 h, seeds 1-3 (``--sim-seeds``), pooled (the RMS over all epochs of all seeds; p95
+  and worst of the pooled errors); the simulated receiver's error is one GM2 of 3.6
+  minutes (``SIM_ERROR``), not the default's two scales;
 * ``city_{default,vehicle}``: issue 9's realistic simulated drive, 20 seeds of 2 h
   (``--seeds`` fewer for a quick look), and ``stop_and_go_default`` (harder manoeuvres).
 
@@ -393,8 +395,10 @@ def cases(root: Path, tmp: Path, seeds: int, sim_seeds: int, only: set[str] | No
                 targets=never_worse_checks,
             )
         )
-    for motion in ("drive", "walk"):
+    for motion in ("static", "drive", "walk"):
         for label, cfg in (("default", None), ("vehicle", vehicle)):
+            if motion == "static" and cfg is not None:
+                continue  # a mast is not a vehicle
             out.append(
                 Case(
                     f"sim_{motion}_{label}",

@@ -385,11 +385,12 @@ class ErrorAxisConfig:
     * slow, always present: the second-order Gauss-Markov process of MODEL.md section 2,
       rate ``beta_per_s`` (1/s) and standard deviation ``sigma_u_m`` (m); autocovariance
       ``sigma_u^2 exp(-beta t) (1 + beta t)``;
-    * fast, optional: a Gauss-Markov process of 1/e correlation time ``fast_tau_s`` (s) and
+    * fast: a Gauss-Markov process of 1/e correlation time ``fast_tau_s`` (s) and
       standard deviation ``fast_sigma_m`` (m), of order ``fast_order``: 1 (GM1, autocovariance
       ``fast_sigma^2 exp(-t / fast_tau)``) or 2 (GM2 of rate ``2.146 / fast_tau``,
       ``fast_sigma^2 exp(-b t) (1 + b t)``). Both ``fast_tau_s`` and ``fast_sigma_m`` or
-      neither; ``fast_tau_s`` shorter than the slow part's correlation time ``2.146 / beta``;
+      neither; ``fast_sigma_m = 0`` (or None) leaves it out; ``fast_tau_s`` shorter than the
+      slow part's correlation time ``2.146 / beta``;
     * steps, optional: occasional jumps of the error (a satellite-set change), of 1-sigma
       size ``step_sigma_m`` (m) every ``step_interval_s`` (s) on average. As a random walk
       the steps diffuse at ``step_sigma^2 / step_interval`` (m^2/s); ``step_sigma_m`` alone
@@ -397,12 +398,21 @@ class ErrorAxisConfig:
       ``step_interval_s`` needs ``step_sigma_m``.
 
     The white noise on top of these is ``[measurement] sigma_p_m``.
+
+    The defaults are a guess at a modern 1-3 m receiver that spans the time scales real
+    receivers show (issue 9: the MTK3339's slow error has beta 3e-4 to 8e-4 1/s, and on
+    top a part that changes within minutes; other receivers decorrelate within minutes):
+    slow 1.2 m (2.4 m vertically, :class:`ErrorConfig`) with a correlation time of
+    2.146 / 0.001 = 36 minutes, fast 1.0 m (2.0 m vertically) over 150 s. A single GM2 of
+    a few minutes claims to average out an error it cannot (served sigmas too small); a
+    single slow GM2 carries a fast change as the slow error's rate u' and extrapolates it
+    for tens of minutes, and weighs the first fixes of a static antenna for an hour.
     """
 
-    beta_per_s: float = field(default=0.01, metadata=checks(_RATE))
-    sigma_u_m: float = field(default=1.5, metadata=checks(_SIGMA))
-    fast_tau_s: float | None = field(default=None, metadata=checks(_DURATION))
-    fast_sigma_m: float | None = field(default=None, metadata=checks(_SIGMA))
+    beta_per_s: float = field(default=0.001, metadata=checks(_RATE))
+    sigma_u_m: float = field(default=1.2, metadata=checks(_SIGMA))
+    fast_tau_s: float | None = field(default=150.0, metadata=checks(_DURATION))
+    fast_sigma_m: float | None = field(default=1.0, metadata=checks(_SIGMA))
     fast_order: int = field(default=1, metadata=checks(range_check(1, 2)))
     step_sigma_m: float | None = field(default=None, metadata=checks(_SIGMA))
     step_interval_s: float | None = field(default=None, metadata=checks(_DURATION))
@@ -435,7 +445,9 @@ class ErrorConfig:
     )
     east: ErrorAxisConfig = field(default_factory=ErrorAxisConfig)
     north: ErrorAxisConfig = field(default_factory=ErrorAxisConfig)
-    up: ErrorAxisConfig = field(default_factory=lambda: ErrorAxisConfig(sigma_u_m=3.0))
+    up: ErrorAxisConfig = field(
+        default_factory=lambda: ErrorAxisConfig(sigma_u_m=2.4, fast_sigma_m=2.0)
+    )
 
     @property
     def axes(self) -> tuple[ErrorAxisConfig, ErrorAxisConfig, ErrorAxisConfig]:
@@ -574,30 +586,38 @@ def _check_listeners(
                 )
 
 
+def _without_unfit_default_fast(cfg: Config, tables: Mapping[str, Any]) -> Config:
+    """``cfg`` with the built-in fast component left out of each axis whose file table sets
+    no fast key and whose slow part is at least as fast as it (a user who describes an
+    error of seconds means that error, not one with a 150 s part on top)."""
+    err = cfg.filter.error
+    given = tables.get("filter", {}).get("error", {}) if isinstance(tables, Mapping) else {}
+    axes = list(err.axes)
+    for i, (name, comp) in enumerate(zip(AXES, axes, strict=True)):
+        table = given.get(name, {}) if isinstance(given, Mapping) else {}
+        own = isinstance(table, Mapping) and ("fast_tau_s" in table or "fast_sigma_m" in table)
+        if own or comp.fast_tau_s is None or not comp.beta_per_s > 0.0:
+            continue
+        if comp.fast_tau_s >= GM2_CORRELATION_TIME_PER_BETA / comp.beta_per_s:
+            axes[i] = replace(comp, fast_sigma_m=0.0)
+    if tuple(axes) == err.axes:
+        return cfg
+    return with_error_axes(cfg, axes, err.source)
+
+
 def _check_error_components(error: ErrorConfig, out: Problems) -> None:
     """The optional error components of each axis: whole, and separable from the slow part."""
     for axis, comp in zip(AXES, error.axes, strict=True):
         key = f"filter.error.{axis}"
         if any(p.key.startswith(key + ".") for p in out.items):
             continue  # a key of this axis is invalid already (and kept its fallback)
-        if (comp.fast_tau_s is None) != (comp.fast_sigma_m is None):
-            given, missing = (
-                ("fast_tau_s", "fast_sigma_m")
-                if comp.fast_sigma_m is None
-                else ("fast_sigma_m", "fast_tau_s")
-            )
-            out.add(
-                f"{key}.{missing}",
-                f"a value (the fast component needs both fast_tau_s and fast_sigma_m; "
-                f"{key}.{given} is set)",
-                "no value",
-            )
         slow_s = ErrorModel(comp.beta_per_s, comp.sigma_u_m).tau_star_s  # 2.146 / beta
-        if comp.fast_tau_s is not None and comp.fast_tau_s >= slow_s:
+        if comp.fast_tau_s is not None and comp.fast_sigma_m and comp.fast_tau_s >= slow_s:
             out.add(
                 f"{key}.fast_tau_s",
                 f"a correlation time shorter than the slow part's 2.146/beta_per_s = "
-                f"{slow_s:g} s (else fast and slow components cannot be told apart)",
+                f"{slow_s:g} s (else fast and slow components cannot be told apart; "
+                f"{key}.fast_sigma_m = 0 leaves the fast part out)",
                 describe(comp.fast_tau_s),
             )
         if comp.step_interval_s is not None and comp.step_sigma_m is None:
@@ -651,7 +671,9 @@ def parse_config(tables: Mapping[str, Any], file: str = BUILT_IN) -> Config:
     Raises :class:`ConfigInvalidError` listing every problem (``file`` names the source).
     """
     out = Problems(file)
-    cfg: Config = build(Config, tables, DEFAULTS, out, preset=_motion_preset)
+    cfg: Config = _without_unfit_default_fast(
+        build(Config, tables, DEFAULTS, out, preset=_motion_preset), tables
+    )
     if not any(p.key.startswith("motion.") for p in out.items):
         _check_motion(tables.get("motion"), cfg.motion, out)
     _check_across(cfg, out)
@@ -832,8 +854,15 @@ def with_error_models(
     source: ErrorSource = ErrorSource.CALIBRATED,
 ) -> Config:
     """``cfg`` with the error models (east, north, up) replaced, e.g. by a calibration."""
-    axes = [ErrorAxisConfig(beta_per_s=m.beta_per_s, sigma_u_m=m.sigma_u_m) for m in models]
+    axes = [single_gm2_axis(m.beta_per_s, m.sigma_u_m) for m in models]
     return with_error_axes(cfg, axes, source)
+
+
+def single_gm2_axis(beta_per_s: float, sigma_u_m: float) -> ErrorAxisConfig:
+    """An axis whose error is one GM2 and nothing else (the paper's model): the built-in
+    fast component explicitly left out (``fast_sigma_m = 0``), so that a file written from
+    it means the same when read back over the defaults."""
+    return ErrorAxisConfig(beta_per_s=beta_per_s, sigma_u_m=sigma_u_m, fast_sigma_m=0.0)
 
 
 def with_error_axes(

@@ -28,6 +28,7 @@ from markovgps.daemon.config import (
     dump_config,
     load_config,
     load_daemon_config,
+    tracker_design,
 )
 from markovgps.daemon.toml_schema import key_fields
 from markovgps.daemon.tracking.build import filter_from_config
@@ -100,11 +101,29 @@ def test_error_components_are_read_with_their_units(tmp_path: Path) -> None:
     )
     east = cfg.filter.error.east
     assert (east.fast_tau_s, east.fast_sigma_m, east.step_sigma_m) == (60.0, 0.7, 0.8)
-    assert east.has_fast and not cfg.filter.error.north.has_fast
-    assert (east.fast_order, cfg.filter.error.north.fast_order) == (2, 1)
+    north = cfg.filter.error.north
+    assert (east.fast_order, north.fast_order) == (2, 1)
     assert east.step_diffusion_m2_per_s == pytest.approx(0.8**2 / 1200, rel=1e-15)
-    assert cfg.filter.error.north.step_diffusion_m2_per_s is None
-    assert DEFAULTS.filter.error.up.fast_tau_s is None  # the defaults: the paper's one GM2
+    assert north.step_diffusion_m2_per_s is None
+    # the axes the file leaves alone keep the built-in two-scale model
+    assert north == DEFAULTS.filter.error.north and north.has_fast
+
+
+def test_the_built_in_fast_part_yields_to_a_slow_part_as_fast(tmp_path: Path) -> None:
+    """A file that sets a slow part of seconds and no fast key means that error alone: the
+    built-in 150 s fast part is left out there (it could not be told apart), kept elsewhere;
+    a fast part the file gives itself is checked, not dropped."""
+    cfg = load_config(write(tmp_path, "[filter.error.east]\nbeta_per_s = 0.05\n"))
+    east, north = cfg.filter.error.east, cfg.filter.error.north
+    assert east.beta_per_s == 0.05 and east.fast_sigma_m == 0.0
+    assert north == DEFAULTS.filter.error.north
+    # and the tracker then carries no fast state on that axis
+    design = tracker_design(cfg)
+    assert not design.error[0].has_fast and design.error[1].has_fast
+    (found,) = problems_of(
+        write(tmp_path, "[filter.error.east]\nbeta_per_s = 0.05\nfast_sigma_m = 1.0\n")
+    )
+    assert found.key == "filter.error.east.fast_tau_s"
 
 
 def test_example_file_documents_every_key() -> None:
@@ -316,9 +335,7 @@ def test_remote_bind_needs_allow_remote(tmp_path: Path) -> None:
             "filter.error.north.step_interval_s",
             "> 0",
         ),
-        # checks across keys: both fast keys, a fast part faster than the slow one, a step size
-        ("[filter.error.east]\nfast_tau_s = 30\n", "filter.error.east.fast_sigma_m", "both"),
-        ("[filter.error.up]\nfast_sigma_m = 0.5\n", "filter.error.up.fast_tau_s", "both"),
+        # checks across keys: a fast part no faster than the slow one, a step size
         (
             "[filter.error.east]\nbeta_per_s = 0.01\nfast_tau_s = 215\nfast_sigma_m = 1\n",
             "filter.error.east.fast_tau_s",
@@ -418,6 +435,9 @@ def test_calibrated_error_models_are_written_and_read_back(tmp_path: Path) -> No
     assert cfg.filter.error.source == "calibrated"
     assert cfgmod.error_models(cfg) == models
     assert dataclasses.replace(cfg, filter=DEFAULTS.filter) == DEFAULTS
+    # one GM2 each, as calibrated: the built-in fast part does not come back on reading
+    assert cfg.filter.error.axes == calibrated.filter.error.axes
+    assert not any(e.has_fast for e in tracker_design(cfg).error)
 
 
 # -- overrides ----------------------------------------------------------------------------------
@@ -496,7 +516,8 @@ def test_conversions_to_the_core(tmp_path: Path) -> None:
     assert up.error is not None
     assert (up.error.beta_per_s, up.error.sigma_u_m) == (0.02, 4.0)
     assert (up.vehicle.alpha_per_s, up.vehicle.sigma_x_mps) == (0.02, 2.0)
-    assert design.axes[0].error is not None and design.axes[0].error.sigma_u_m == 1.5
+    assert design.axes[0].error is not None
+    assert design.axes[0].error.sigma_u_m == DEFAULTS.filter.error.east.sigma_u_m
     assert cfgmod.white_sigmas(cfg) == ((0.5, 0.6, 0.7), (0.05, 0.06, 0.07))
     scaler = cfgmod.gst_scaler(cfg)
     assert scaler.nominal == pytest.approx([0.25, 0.0025, 0.36, 0.0036, 0.49, 0.0049])

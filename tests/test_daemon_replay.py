@@ -29,6 +29,7 @@ from markovgps.daemon.tracking.session import session_uri
 from markovgps.drivers.recording import RecordingWriter
 from markovgps.drivers.sources import open_source
 from markovgps.drivers.sources.base import Chunk
+from markovgps.drivers.sources.sim import SIM_ERROR
 
 GPX = "{http://www.topografix.com/GPX/1/1}"
 STATIC_LOG = ("nmea", "skytraq-dgps.log")  # 96 one-second DGPS fixes of a fixed antenna, GST
@@ -127,10 +128,12 @@ def test_filtered_sigma_shrinks_on_a_static_log(
     replay(capsys, str(gpsd_testdata.joinpath(*STATIC_LOG)), "--out", str(tmp_path / "s.csv"))
     rows = read_csv(tmp_path / "s.csv")
     assert all(r["filtered"] == "1" for r in rows)
+    # a fixed antenna's fixes only add information: the served sigma falls (by how much in
+    # 96 s depends on the error's correlation time: little for the default's 36 minutes)
     quarter = len(rows) // 4
     for axis in ("sigma_e_m", "sigma_n_m", "sigma_u_m"):
         sigma = [float(r[axis]) for r in rows]
-        assert np.mean(sigma[-quarter:]) < 0.97 * np.mean(sigma[:quarter]), axis
+        assert np.mean(sigma[-quarter:]) < np.mean(sigma[:quarter]), axis
         assert sigma[-1] < sigma[0]
 
 
@@ -148,8 +151,21 @@ def _rms_errors(objects: list[dict[str, float]], prefix: str) -> tuple[float, fl
 def test_smoothing_a_long_simulated_session_beats_filtering(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
+    # the model-matched case, where the smoother is the optimum: the filter's error model is
+    # the simulated receiver's (SIM_ERROR: one GM2 per axis, no fast part)
+    cfg = tmp_path / "matched.toml"
+    cfg.write_text(
+        "".join(
+            f"[filter.error.{axis}]\nbeta_per_s = {e.beta_per_s!r}\nsigma_u_m = {e.sigma_u_m!r}\n"
+            "fast_sigma_m = 0.0\n"
+            for axis, e in zip(("east", "north", "up"), SIM_ERROR, strict=True)
+        ),
+        encoding="utf-8",
+    )
     out = tmp_path / "sim.jsonl"
-    summary = replay(capsys, SIM, "--max-epochs", "3600", "--smooth", "--out", str(out))
+    summary = replay(
+        capsys, SIM, "--max-epochs", "3600", "--smooth", "--out", str(out), "--config", str(cfg)
+    )
     objects = [json.loads(line) for line in out.read_text().splitlines()]
     assert len(objects) == 3600 and summary["epochs"] == "3600"
     assert all(o["true_lat_deg"] is not None and o["smooth_lat_deg"] is not None for o in objects)

@@ -547,17 +547,17 @@ def _error_axis(axis: AxisCalibration, fit: MultiScaleFit | None) -> tuple[Error
     The chosen multi-scale components when the multi-scale model wins, else the paper's
     single-GM2 fit (as before); the steps' size and interval whenever steps were found.
     """
-    from markovgps.daemon.config import ErrorAxisConfig
+    from markovgps.daemon.config import ErrorAxisConfig, single_gm2_axis
 
     gm = axis.gm
     if fit is None:
-        return ErrorAxisConfig(beta_per_s=gm.beta_per_s, sigma_u_m=gm.sigma_u_m), max(
+        return single_gm2_axis(gm.beta_per_s, gm.sigma_u_m), max(
             MIN_WHITE_SIGMA_M, gm.white_sigma_m
         )
     comp = fit.chosen.components
     steps = fit.steps
     if comp.fast_tau_s is None:
-        config = ErrorAxisConfig(beta_per_s=gm.beta_per_s, sigma_u_m=gm.sigma_u_m)
+        config = single_gm2_axis(gm.beta_per_s, gm.sigma_u_m)
         white = gm.white_sigma_m
     else:
         config = ErrorAxisConfig(
