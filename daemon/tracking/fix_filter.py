@@ -81,7 +81,13 @@ from markovgps.core.errors import ModelError
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import KalmanBank, StepReport
 from markovgps.core.measurement import GstScaler, stated_position_variances
-from markovgps.core.tracker import Tracker, TrackerDesign, TrackerForward, TrackerStep
+from markovgps.core.tracker import (
+    Tracker,
+    TrackerCounters,
+    TrackerDesign,
+    TrackerForward,
+    TrackerStep,
+)
 from markovgps.daemon.tracking.fix import FilterReport, FilterStep, FixUncertainty, SmoothedFix
 from markovgps.daemon.tracking.saved_state import SavedState, check_state
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus, track_deg
@@ -130,13 +136,34 @@ class FilterCounters:
     clock_resets: int = 0
     #: epochs whose time tag jumped and that the next epochs did not confirm (held)
     time_rejects: int = 0
-    #: robust updates (core/tracker.py): rows down-weighted / rejected, model breaks
-    downweighted: int = 0
-    rejected_rows: int = 0
-    error_resets: int = 0
-    reinits: int = 0
-    still_epochs: int = 0
     restored: bool = False
+    #: the robust tracker's own counters (core/tracker.py; its object, not a copy): rows
+    #: down-weighted and rejected, model breaks, standing still. None with the Kalman bank.
+    robust: TrackerCounters | None = None
+
+    @property
+    def downweighted(self) -> int:
+        """Rows the tracker down-weighted, position and velocity (0 without a tracker)."""
+        r = self.robust
+        return 0 if r is None else r.downweighted_position + r.downweighted_velocity
+
+    @property
+    def rejected_rows(self) -> int:
+        """Rows the tracker rejected, position and velocity (0 without a tracker)."""
+        r = self.robust
+        return 0 if r is None else r.rejected_position + r.rejected_velocity
+
+    @property
+    def error_resets(self) -> int:
+        return 0 if self.robust is None else self.robust.error_resets
+
+    @property
+    def reinits(self) -> int:
+        return 0 if self.robust is None else self.robust.reinits
+
+    @property
+    def still_epochs(self) -> int:
+        return 0 if self.robust is None else self.robust.still_epochs
 
 
 class FixFilter:
@@ -172,7 +199,9 @@ class FixFilter:
         self.frame: LocalFrame | None = (
             LocalFrame(*settings.reference) if settings.reference is not None else None
         )
-        self.counters = FilterCounters()
+        self.counters = FilterCounters(
+            robust=self.engine.counters if isinstance(self.engine, Tracker) else None
+        )
         self.last_time_s: float | None = None
         self._quality: str | None = None
         self._streak = 0
@@ -344,7 +373,7 @@ class FixFilter:
         report = self._step(epoch.time_s, z, gst)
         c.filtered += 1
         if isinstance(self.engine, Tracker):
-            self._count_tracker()
+            c.gated = self.bank.rejected
             x = self.bank.x.tolist()
             if self._maybe_reanchor(x):
                 x = self.bank.x.tolist()
@@ -412,16 +441,6 @@ class FixFilter:
         if report is None:
             return self._raw(epoch)
         return self._smoothed(epoch, report, x)
-
-    def _count_tracker(self) -> None:
-        tc = self.engine.counters  # type: ignore[union-attr]
-        c = self.counters
-        c.downweighted = tc.downweighted_position + tc.downweighted_velocity
-        c.rejected_rows = tc.rejected_position + tc.rejected_velocity
-        c.error_resets = tc.error_resets
-        c.reinits = tc.reinits
-        c.still_epochs = tc.still_epochs
-        c.gated = self.bank.rejected
 
     def _step(
         self, time_s: float, z: FloatArray, gst: tuple[float | None, ...] | None
