@@ -23,6 +23,7 @@ from types import ModuleType
 
 from conftest import free_port, require, require_program
 
+from markovgps.daemon.config import load_config, tracker_design
 from markovgps.drivers.sources.sim import SimSource
 from markovgps.drivers.sources.uri import SimSettings
 
@@ -139,8 +140,11 @@ def test_sim_daemon_serves_gpspipe_and_stops_on_sigterm(tmp_path: Path) -> None:
         time.sleep(1.5)  # one save interval
         _stop(proc)
     state = json.loads((tmp_path / "state" / "filter-state.json").read_text())
-    # the tracker's state: per axis [x, v, a] + the slow error [u, u'] (core/tracker.py)
-    assert state["version"] == 1 and len(state["x"]) == 15 == len(state["P"])
+    # the tracker's state: per axis [x, v, a] + the slow error [u, u'] + the fast one [g]
+    # (core/tracker.py), as the configuration the daemon ran designs it
+    n = tracker_design(load_config(tmp_path / "markovgps.toml")).n_states
+    assert n == 3 * (3 + 2 + 1)
+    assert state["version"] == 1 and len(state["x"]) == n == len(state["P"])
 
 
 def test_bad_configuration_exits_78_naming_file_and_key(tmp_path: Path) -> None:
