@@ -388,9 +388,10 @@ class ErrorAxisConfig:
     * fast: a Gauss-Markov process of 1/e correlation time ``fast_tau_s`` (s) and
       standard deviation ``fast_sigma_m`` (m), of order ``fast_order``: 1 (GM1, autocovariance
       ``fast_sigma^2 exp(-t / fast_tau)``) or 2 (GM2 of rate ``2.146 / fast_tau``,
-      ``fast_sigma^2 exp(-b t) (1 + b t)``). Both ``fast_tau_s`` and ``fast_sigma_m`` or
-      neither; ``fast_sigma_m = 0`` (or None) leaves it out; ``fast_tau_s`` shorter than the
-      slow part's correlation time ``2.146 / beta``;
+      ``fast_sigma^2 exp(-b t) (1 + b t)``). ``fast_sigma_m = 0`` (or either key None) leaves
+      it out; ``fast_tau_s`` shorter than the slow part's correlation time ``2.146 / beta``
+      (a file that sets a slow part as fast as the default fast one, and no fast key, drops
+      the default fast part);
     * steps, optional: occasional jumps of the error (a satellite-set change), of 1-sigma
       size ``step_sigma_m`` (m) every ``step_interval_s`` (s) on average. As a random walk
       the steps diffuse at ``step_sigma^2 / step_interval`` (m^2/s); ``step_sigma_m`` alone
