@@ -116,6 +116,7 @@ filter follows the raw fix where its model is wrong instead of serving worse tha
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -288,7 +289,10 @@ class Robustness:
 
 @dataclass(frozen=True)
 class TrackerDesign:
-    """Three axes: one motion model and one error model each."""
+    """Three axes: one motion model and one error model each.
+
+    The layout (``n_per_axis``, ``offsets``, ``n_states``, the velocity indices) is
+    computed once: the tracker reads it a dozen times per epoch."""
 
     motion: tuple[Motion, Motion, Motion]
     error: tuple[ErrorComponents, ErrorComponents, ErrorComponents]
@@ -299,11 +303,11 @@ class TrackerDesign:
         """The error steps' variance per axis (3,), m^2: ``step_sigma_m^2``."""
         return np.array([e.step_sigma_m**2 for e in self.error])
 
-    @property
+    @functools.cached_property
     def n_per_axis(self) -> tuple[int, ...]:
         return tuple(m.n_states + e.n_states for m, e in zip(self.motion, self.error, strict=True))
 
-    @property
+    @functools.cached_property
     def offsets(self) -> tuple[int, ...]:
         """First dense index of each axis."""
         out, k = [], 0
@@ -312,7 +316,7 @@ class TrackerDesign:
             k += n
         return tuple(out)
 
-    @property
+    @functools.cached_property
     def n_states(self) -> int:
         return sum(self.n_per_axis)
 
@@ -320,8 +324,15 @@ class TrackerDesign:
     def position_index(self) -> NDArray[np.intp]:
         return np.array(self.offsets, dtype=np.intp)
 
+    @functools.cached_property
+    def _velocity_indices(self) -> tuple[int | None, ...]:
+        return tuple(
+            o + 1 if m.n_states >= 2 else None
+            for o, m in zip(self.offsets, self.motion, strict=True)
+        )
+
     def velocity_index(self, axis: int) -> int | None:
-        return self.offsets[axis] + 1 if self.motion[axis].n_states >= 2 else None
+        return self._velocity_indices[axis]
 
     def error_rows(self, axis: int) -> list[int]:
         """Dense indices of the error states the position row sees (u and g)."""
@@ -860,7 +871,7 @@ class Tracker:
             return False
         rows = self._pos_rows[axis]
         P = self.P
-        y_p = z[2 * axis] - float(sum(self.x[i] for i in rows))
+        y_p = z[2 * axis] - float(self.x[rows].sum())
         y_v = z[2 * axis + 1] - float(self.x[vi])
         s_pp = float(P[np.ix_(rows, rows)].sum()) + r[2 * axis] * self.r_scale[axis]
         s_pv = float(P[rows, vi].sum())
@@ -877,7 +888,7 @@ class Tracker:
     ) -> tuple[float, float, float]:
         """One scalar row h = sum of the states ``rows``: returns (y, t, weight)."""
         x, P = self.x, self.P
-        y = z - float(sum(x[i] for i in rows))
+        y = z - float(x[rows].sum())
         ph = P[:, rows].sum(axis=1)
         hph = float(ph[rows].sum())
         s = hph + r
@@ -890,7 +901,7 @@ class Tracker:
         s_eff = hph + r / w
         k = ph / s_eff
         self.x = x + k * y
-        self.P = P - np.outer(k, ph)
+        self.P = P - k[:, None] * ph
         return y, t, w
 
     def _model_break(self, z: FloatArray, r: FloatArray) -> str:
@@ -939,8 +950,8 @@ class Tracker:
         return "reinit"
 
     def _plain_update(self, rows: list[int], z: float, r: float) -> None:
-        y = z - float(sum(self.x[i] for i in rows))
+        y = z - float(self.x[rows].sum())
         ph = self.P[:, rows].sum(axis=1)
         k = ph / (float(ph[rows].sum()) + r)
         self.x = self.x + k * y
-        self.P = self.P - np.outer(k, ph)
+        self.P = self.P - k[:, None] * ph
