@@ -67,7 +67,6 @@ __all__ = [  # the API the daemon and the CLI use; the problem types are re-expo
     "COMMAND_LINE",
     "DEFAULTS",
     "EX_CONFIG",
-    "GM2_CORRELATION_TIME_PER_BETA",
     "LISTENER_KEYS",
     "MOTION_PRESETS",
     "SYSTEM_CONFIG_PATH",
@@ -373,11 +372,6 @@ class MeasurementConfig:
     gst_reference_time_s: float = field(default=600.0, metadata=checks(_POSITIVE))
 
 
-#: The correlation time of a GM2 error, in units of 1/beta: its autocorrelation falls to 1/e
-#: at tau* = 2.146/beta (MODEL.md section 2).
-GM2_CORRELATION_TIME_PER_BETA = 2.146
-
-
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ErrorAxisConfig:
     """``[filter.error.<axis>]``: the receiver's position error on one axis, as components.
@@ -587,20 +581,35 @@ def _check_listeners(
                 )
 
 
+def _subtable(tables: Mapping[str, Any], *keys: str) -> Mapping[str, Any]:
+    """The table at ``keys`` in parsed TOML, or {} where a level is missing or not a table
+    (which the schema reports on its own)."""
+    t: object = tables
+    for key in keys:
+        t = t.get(key) if isinstance(t, Mapping) else None
+    return t if isinstance(t, Mapping) else {}
+
+
+def _fast_separable(comp: ErrorAxisConfig) -> bool:
+    """True unless a fast part is set whose correlation time is not shorter than the slow
+    part's 2.146 / beta (then the two cannot be told apart)."""
+    if comp.fast_tau_s is None or not comp.fast_sigma_m:
+        return True
+    return comp.fast_tau_s < ErrorModel(comp.beta_per_s, comp.sigma_u_m).tau_star_s
+
+
 def _without_unfit_default_fast(cfg: Config, tables: Mapping[str, Any]) -> Config:
     """``cfg`` with the built-in fast component left out of each axis whose file table sets
     no fast key and whose slow part is at least as fast as it (a user who describes an
     error of seconds means that error, not one with a 150 s part on top)."""
     err = cfg.filter.error
-    given = tables.get("filter", {}).get("error", {}) if isinstance(tables, Mapping) else {}
-    axes = list(err.axes)
-    for i, (name, comp) in enumerate(zip(AXES, axes, strict=True)):
-        table = given.get(name, {}) if isinstance(given, Mapping) else {}
-        own = isinstance(table, Mapping) and ("fast_tau_s" in table or "fast_sigma_m" in table)
-        if own or comp.fast_tau_s is None or not comp.beta_per_s > 0.0:
-            continue
-        if comp.fast_tau_s >= GM2_CORRELATION_TIME_PER_BETA / comp.beta_per_s:
-            axes[i] = replace(comp, fast_sigma_m=0.0)
+    axes = [
+        comp
+        if _fast_separable(comp)
+        or {"fast_tau_s", "fast_sigma_m"} & set(_subtable(tables, "filter", "error", name))
+        else replace(comp, fast_sigma_m=0.0)
+        for name, comp in zip(AXES, err.axes, strict=True)
+    ]
     if tuple(axes) == err.axes:
         return cfg
     return with_error_axes(cfg, axes, err.source)
@@ -612,8 +621,8 @@ def _check_error_components(error: ErrorConfig, out: Problems) -> None:
         key = f"filter.error.{axis}"
         if any(p.key.startswith(key + ".") for p in out.items):
             continue  # a key of this axis is invalid already (and kept its fallback)
-        slow_s = ErrorModel(comp.beta_per_s, comp.sigma_u_m).tau_star_s  # 2.146 / beta
-        if comp.fast_tau_s is not None and comp.fast_sigma_m and comp.fast_tau_s >= slow_s:
+        if not _fast_separable(comp):
+            slow_s = ErrorModel(comp.beta_per_s, comp.sigma_u_m).tau_star_s  # 2.146 / beta
             out.add(
                 f"{key}.fast_tau_s",
                 f"a correlation time shorter than the slow part's 2.146/beta_per_s = "

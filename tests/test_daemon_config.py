@@ -335,6 +335,9 @@ def test_remote_bind_needs_allow_remote(tmp_path: Path) -> None:
             "filter.error.north.step_interval_s",
             "> 0",
         ),
+        # a table that is no table (the error components look into it before the checks)
+        ("filter = 3\n", "filter", "a table [filter]"),
+        ("[filter]\nerror = 3\n", "filter.error", "a table [filter.error]"),
         # checks across keys: a fast part no faster than the slow one, a step size
         (
             "[filter.error.east]\nbeta_per_s = 0.01\nfast_tau_s = 215\nfast_sigma_m = 1\n",

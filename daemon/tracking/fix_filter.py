@@ -188,6 +188,12 @@ class FixFilter:
             "outage_limit_s": settings.outage_limit_s,
         }
         self.tracker_design = tracker if adaptive is None else None
+        #: the modelled error's variance per axis (m^2), for the stated-sigma rule of R
+        self._error_var_m2 = (
+            None
+            if self.tracker_design is None
+            else tuple(e.variance_m2 for e in self.tracker_design.error)
+        )
         self.engine: KalmanBank | AdaptiveFilter | Tracker
         if self.tracker_design is not None:
             self.engine = Tracker(self.tracker_design, outage_limit_s=settings.outage_limit_s)
@@ -448,9 +454,8 @@ class FixFilter:
         dt = 0.0 if self.last_time_s is None else time_s - self.last_time_s
         self.last_time_s = time_s
         r = self.scaler.variances(gst, dt)
-        if self.tracker_design is not None:
-            err = tuple(e.variance_m2 for e in self.tracker_design.error)
-            r = stated_position_variances(r, gst, err)
+        if self._error_var_m2 is not None:
+            r = stated_position_variances(r, gst, self._error_var_m2)
         fresh = not self.bank.started
         report = self.engine.step(dt, z, r)
         if self.on_step is not None:
