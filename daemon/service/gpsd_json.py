@@ -28,33 +28,35 @@ The MARKOVGPS extension class
 ``{"class":"MARKOVGPS",...}`` carries what gpsd has no member for, once per filtered epoch
 (:func:`markovgps_object`). Members, in this order, each only when known:
 
-======== ======= ==========================================================================
-device   string  source device path
-time     string  epoch time, ISO-8601 UTC with milliseconds
-mode     int     the receiver's own fix mode (gpsd numbering)
-rawLat   real    the receiver's latitude, deg (%.9f)
-rawLon   real    the receiver's longitude, deg (%.9f)
-rawAlt   real    the receiver's height above the ellipsoid, m (%.4f)
-errE     real    estimated correlated (Gauss-Markov) receiver error, east, m (%.3f)
-errN     real    the same, north, m
-errU     real    the same, up, m
-sigE     real    1-sigma of the filtered position, east, m (%.3f)
-sigN     real    the same, north
-sigU     real    the same, up
-innovE   real    innovation (measurement minus prediction), east, m (%.3f)
-innovN   real    the same, north
-innovU   real    the same, up
-nis      real    normalised innovation squared of this epoch (%.3f)
-gated    bool    this epoch's measurement was rejected by the innovation gate
-nGated   int     epochs rejected by the gate since start
-nEpochs  int     epochs seen by the filter since start
-nDownwt  int     robust filter: measurement rows down-weighted (Huber) since start
-nReject  int     robust filter: measurement rows rejected since start
-nErrRst  int     robust filter: model breaks that restarted the error state
-nReinit  int     robust filter: model breaks that re-initialised the position from the fixes
-nTimeRej int     robust filter: epochs held because their time tag jumped unconfirmed
-nStill   int     robust filter: intervals taken as standing still (zero-velocity steps)
-======== ======= ==========================================================================
+========= ======= ==========================================================================
+device    string  source device path
+time      string  epoch time, ISO-8601 UTC with milliseconds
+mode      int     the receiver's own fix mode (gpsd numbering)
+rawLat    real    the receiver's latitude, deg (%.9f)
+rawLon    real    the receiver's longitude, deg (%.9f)
+rawAlt    real    the receiver's height above the ellipsoid, m (%.4f)
+errE      real    estimated correlated (Gauss-Markov) receiver error, east, m (%.3f)
+errN      real    the same, north, m
+errU      real    the same, up, m
+sigE      real    1-sigma of the filtered position, east, m (%.3f)
+sigN      real    the same, north
+sigU      real    the same, up
+innovE    real    innovation (measurement minus prediction), east, m (%.3f)
+innovN    real    the same, north
+innovU    real    the same, up
+nis       real    normalised innovation squared of this epoch (%.3f)
+gated     bool    this epoch's measurement was rejected by the innovation gate
+nGated    int     epochs rejected by the gate since start
+nEpochs   int     epochs seen by the filter since start
+nDownwt   int     robust filter: measurement rows down-weighted (Huber) since start
+nReject   int     robust filter: measurement rows rejected since start
+nErrRst   int     robust filter: model breaks that restarted the error state
+nReinit   int     robust filter: model breaks that re-initialised the position from the fixes
+nTimeRej  int     robust filter: epochs held because their time tag jumped unconfirmed
+nStill    int     robust filter: intervals taken as standing still (zero-velocity steps)
+nVelAside int     robust filter: epochs whose velocity was set aside as the receiver's own fix
+                  difference, not a Doppler velocity (core/velocity_source.py)
+========= ======= ==========================================================================
 
 libgps (C), Python's ``gps`` module, gpspipe, cgps and gpsdclient skip classes they do not
 know; gpsd-client-async 2.0 raises on any class it does not model (GST included), so the server
@@ -122,7 +124,8 @@ _DEVICE_DECIMALS = {"cycle": 2, "mincycle": 2}
 _WATCH_ORDER = "class enable json nmea raw scaled timing split24 pps device".split()  # noqa: SIM905
 _EXT_ORDER = (  # noqa: SIM905
     "class device time mode rawLat rawLon rawAlt errE errN errU sigE sigN sigU innovE "
-    "innovN innovU nis gated nGated nEpochs nDownwt nReject nErrRst nReinit nTimeRej nStill"
+    "innovN innovU nis gated nGated nEpochs nDownwt nReject nErrRst nReinit nTimeRej nStill "
+    "nVelAside"
 ).split()
 _EXT_DECIMALS = {"rawLat": 9, "rawLon": 9, "rawAlt": 4} | dict.fromkeys(_EXT_ORDER[7:17], 3)
 
@@ -750,6 +753,7 @@ def markovgps_object(
         "nReinit": report.reinits,
         "nTimeRej": report.time_rejects,
         "nStill": report.still_epochs,
+        "nVelAside": report.velocity_set_aside,
     }
     obj.update({k: v for k, v in robust.items() if v is not None})
     return obj

@@ -34,7 +34,11 @@ Policies (each counted in :class:`FilterCounters`):
   is moved with it; the rotation between the two frames, 0.1 degree per
   10 km, is neglected for velocity and error states).
 * **Velocity**: the receiver's ENU velocity when it gives one, else speed and
-  track (and climb) turned into east/north/up; missing parts are absent rows.
+  track (and climb) turned into east/north/up; missing parts are absent rows. A
+  velocity that the data show to be the receiver's own fix difference, not a Doppler
+  velocity (core/velocity_source.py), is set aside: all three rows absent while that
+  verdict holds (``velocity_set_aside``), except under the paper's velocity model, whose
+  velocity carries the error's rate by definition.
 * **2-D fixes**: the vertical rows are absent, so a held altitude never feeds
   the vertical filter. **No fix**: the filter only predicts.
 * **Fix quality**: when the receiver's quality class changes (autonomous,
@@ -76,7 +80,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from markovgps.core.adaptive import AdaptiveConfig, AdaptiveFilter, LearnedModel
-from markovgps.core.design import BankDesign
+from markovgps.core.design import BankDesign, VelocityModel
 from markovgps.core.errors import ModelError
 from markovgps.core.frames import LocalFrame
 from markovgps.core.kalman import KalmanBank, StepReport
@@ -88,6 +92,7 @@ from markovgps.core.tracker import (
     TrackerForward,
     TrackerStep,
 )
+from markovgps.core.velocity_source import DerivedVelocityTest
 from markovgps.daemon.tracking.fix import FilterReport, FilterStep, FixUncertainty, SmoothedFix
 from markovgps.daemon.tracking.saved_state import SavedState, check_state
 from markovgps.drivers.epoch import Epoch, FixMode, FixStatus, track_deg
@@ -136,6 +141,8 @@ class FilterCounters:
     clock_resets: int = 0
     #: epochs whose time tag jumped and that the next epochs did not confirm (held)
     time_rejects: int = 0
+    #: epochs whose velocity was set aside as the fix's own difference (no Doppler)
+    velocity_set_aside: int = 0
     restored: bool = False
     #: the robust tracker's own counters (core/tracker.py; its object, not a copy): rows
     #: down-weighted and rejected, model breaks, standing still. None with the Kalman bank.
@@ -202,6 +209,13 @@ class FixFilter:
         else:
             self.engine = AdaptiveFilter(design, adaptive, **self._bank_options)  # type: ignore[arg-type]
         self._swaps_logged = 0
+        #: is the receiver's velocity a Doppler velocity? (core/velocity_source.py; not asked
+        #: under the paper's velocity model, where the velocity carries the error's rate)
+        self.velocity_test: DerivedVelocityTest | None = (
+            DerivedVelocityTest()
+            if self.tracker_design is not None or design.velocity is VelocityModel.DOPPLER
+            else None
+        )
         self.frame: LocalFrame | None = (
             LocalFrame(*settings.reference) if settings.reference is not None else None
         )
@@ -363,6 +377,9 @@ class FixFilter:
             self.frame = LocalFrame(epoch.lat_deg, epoch.lon_deg, height or 0.0)
         e, n, u = self.frame.enu_of(epoch.lat_deg, epoch.lon_deg, height or 0.0)
         ve, vn, vu = epoch.velocity_enu_mps()
+        if self._velocity_derived(epoch.time_s, float(e), float(n), ve, vn):
+            c.velocity_set_aside += 1
+            ve = vn = vu = math.nan
         vertical = epoch.mode >= FixMode.FIX_3D and height is not None
         z = np.array(
             [
@@ -405,6 +422,28 @@ class FixFilter:
         if self._maybe_reanchor(x):
             x = self.bank.x.tolist()
         return self._smoothed(epoch, report, x)
+
+    def _velocity_derived(self, time_s: float, e_m: float, n_m: float, ve_mps: float,
+                          vn_mps: float) -> bool:  # fmt: skip
+        """True when the receiver's velocity is its fix's own difference, to be set aside
+        (core/velocity_source.py); logs each change of that verdict."""
+        test = self.velocity_test
+        if test is None:
+            return False
+        before = test.derived
+        derived = test.update(time_s, e_m, n_m, ve_mps, vn_mps)
+        if derived != before:
+            r_end, r_mid = test.shares or (math.nan, math.nan)
+            log.info(
+                "the receiver's velocity %s its own fixes' differences (share of the "
+                "standing displacement it explains %.2f, against %.2f for a Doppler "
+                "velocity's interval mean): %s",
+                "follows" if derived else "no longer follows",
+                r_end,
+                r_mid,
+                "set aside, filtering on the fixes alone" if derived else "used again",
+            )
+        return derived
 
     def _time_confirmed(self, epoch: Epoch) -> bool:
         """True when ``epoch``, whose time tag jumped (an outage, a clock step, a bad date),
@@ -485,6 +524,8 @@ class FixFilter:
 
     def _restart(self, epoch: Epoch) -> None:
         self.engine.reset()
+        if self.velocity_test is not None:
+            self.velocity_test.interrupt()
         self.frame = None if self.settings.reference is None else self.frame
         self.last_time_s = epoch.time_s
         self._streak = 0
@@ -500,6 +541,8 @@ class FixFilter:
         lat, lon, alt = self.frame.geodetic_of(float(pos[0]), float(pos[1]), float(pos[2]))
         self.frame = LocalFrame(lat, lon, alt)
         self.bank.shift_position(-pos)
+        if self.velocity_test is not None:
+            self.velocity_test.interrupt()
         self.counters.reanchors += 1
         return True
 
@@ -596,6 +639,7 @@ class FixFilter:
             reinits=c.reinits if robust else None,
             time_rejects=c.time_rejects if robust else None,
             still_epochs=c.still_epochs if robust else None,
+            velocity_set_aside=c.velocity_set_aside if robust else None,
         )
         return SmoothedFix(smoothed, epoch, True, unc, report)
 
