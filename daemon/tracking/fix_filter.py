@@ -172,6 +172,30 @@ class FilterCounters:
     def still_epochs(self) -> int:
         return 0 if self.robust is None else self.robust.still_epochs
 
+    def summary(self) -> str:
+        """One line of what the filter did, for the replay and evaluate commands."""
+        parts = [
+            f"{self.filtered} filtered",
+            f"{self.gated} gated",
+            f"{self.passed_through} passed through (RTK)",
+            f"{self.quality_resets} quality resets",
+            f"{self.streak_resets} gate-streak resets",
+            f"{self.reanchors} re-anchors",
+            f"{self.out_of_order} out of order",
+            f"{self.clock_resets} clock resets",
+            f"{self.time_rejects} held for their time tag",
+        ]
+        if self.robust is not None:
+            parts += [
+                f"{self.downweighted} rows down-weighted",
+                f"{self.rejected_rows} rows rejected",
+                f"{self.error_resets} error resets",
+                f"{self.reinits} re-initialisations",
+                f"{self.still_epochs} standing still",
+                f"{self.velocity_set_aside} velocities set aside",
+            ]
+        return "filter: " + ", ".join(parts)
+
 
 class FixFilter:
     """Epoch-by-epoch smoothing; see the module docstring for the policies."""

@@ -105,11 +105,7 @@ def run(args: argparse.Namespace) -> int:
             print(line)
         if result.smoothing_error is not None:
             print(f"smoothing: failed ({result.smoothing_error})")
-        c = result.counters
-        print(
-            f"filter: {c.filtered} filtered, {c.gated} gated, {c.passed_through} passed "
-            f"through, {c.streak_resets} gate-streak resets, {c.quality_resets} quality resets"
-        )
+        print(result.counters.summary())
     if args.plots is not None:
         from markovgps.daemon.commands.plotting import PlotsUnavailableError
 

@@ -154,11 +154,7 @@ def run(args: argparse.Namespace) -> int:
     for line in summary.lines():
         print(line)
     d, c = replay.decoder_counters, fix_filter.counters
-    print(
-        f"filter: {c.passed_through} passed through (RTK), {c.quality_resets} quality resets, "
-        f"{c.streak_resets} gate-streak resets, {c.reanchors} re-anchors, "
-        f"{c.out_of_order} out of order, {c.clock_resets} clock resets"
-    )
+    print(c.summary())
     print(f"decoder: {d.bytes_discarded} bytes discarded, {d.bad_checksums} bad checksums")
     if replay.interrupted:
         print("interrupted: true")
