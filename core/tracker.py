@@ -36,7 +36,14 @@ its Van Loan exponential (:func:`.models.van_loan`), the fast GM1 by exp(-dt/tau
   resumes, an axis that measures no velocity restarts its error state: standing, the held
   position and the error were told apart only by their priors, and moving without a
   velocity the fixes alone carry the position (else a car's height drifts by metres from
-  stop to stop).
+  stop to stop). The part of a position row's variance that the receiver's own stated
+  sigma adds above the model (urban multipath, :func:`.measurement.stated_position_variances`)
+  is white only while the antenna moves: standing, the reflections stay where they are and
+  the receiver's error with them, so n epochs into a stop that part counts n times
+  (r_p = r_p,model + n r_stated, n capped at ``still_multipath_s`` (300 s) / dt, the
+  satellites' own motion renewing the multipath over minutes): the stop's fixes together
+  carry one sample of it, not n. (A car standing 100 s in Nagoya, its fixes 45-90 m high:
+  averaged as white they pulled the height 28 m off while claiming 4 m.)
 * error (MODEL.md section 2, plus a fast part), each optional:
   - slow GM2 ``[u, u']``, u'' + 2 beta u' + beta^2 u = w (beta, sigma_u);
   - fast GM1 ``[g]``, g' = -g / tau_f + w, stationary sigma_f.
@@ -283,6 +290,9 @@ class Robustness:
     adapt_gain: float = 0.02
     adapt_rate: float = 0.1
     still_sigma: float = 3.0
+    #: how long a standing antenna's stated multipath stays one error (s; see "Standing
+    #: still" in the module docstring)
+    still_multipath_s: float = 300.0
     contradict_sigma: float = 3.5
     doppler_bound_sigma: float = 4.0
 
@@ -645,9 +655,19 @@ class Tracker:
         return self.P[np.ix_(i, i)]
 
     # -- the step ----------------------------------------------------------------------
-    def step(self, dt_s: float, z: FloatArray, r: FloatArray) -> TrackerStep:
+    def step(
+        self,
+        dt_s: float,
+        z: FloatArray,
+        r: FloatArray,
+        stated_excess_m2: FloatArray | None = None,
+    ) -> TrackerStep:
         """Predict over ``dt_s`` and update with ``z`` (6,), NaN where absent, white
-        variances ``r`` (6,), rows [e pos, e vel, n pos, n vel, u pos, u vel]."""
+        variances ``r`` (6,), rows [e pos, e vel, n pos, n vel, u pos, u vel].
+        ``stated_excess_m2`` (3,): the part of each position row's variance in ``r`` that
+        the receiver's own stated sigma adds (m^2, 0 where none:
+        :func:`markovgps.core.measurement.stated_position_variances`); standing still it
+        is counted as one error over the stop (module docstring, "Standing still")."""
         self.epochs += 1
         restart = not self.started or dt_s > self.outage_limit_s
         N = self.design.n_states
@@ -703,6 +723,9 @@ class Tracker:
                 continue
             rows = self._pos_rows[a]
             r_p = r[2 * a] * self.r_scale[a]
+            if still is not None and stated_excess_m2 is not None and stated_excess_m2[a] > 0:
+                n = min(self._still_span_s, rb.still_multipath_s) / max(dt_s, 1e-3)
+                r_p += float(stated_excess_m2[a]) * max(0.0, n - 1.0)
             y, t, w = self._robust_update(rows, z[2 * a], r_p, 0.0, step_var[a])
             if not restart:
                 self._adapt(a, min(t, rb.huber_k) ** 2, still is not None)

@@ -239,3 +239,37 @@ def test_a_dropped_doppler_is_reported_as_a_finite_rejected_row() -> None:
         if k == 15:
             assert step.weight[1] == 0.0 and step.t[1] > 8.0
         assert math.isfinite(step.nis), k
+
+
+def test_stated_multipath_of_a_standing_antenna_is_one_error_over_the_stop() -> None:
+    """A car drives north at 10 m/s and brakes to a stop, its receiver stating 30 m sigmas
+    (urban multipath), then stands 100 s with its fixes 40 m north of it: one reflection,
+    not 100 independent errors. Given the stated part of r, the stop's fixes count as a
+    few samples of it (n epochs into the stop, r_p grows n-fold: ln(100) + 0.6 = 5 samples'
+    worth): the estimate moves less than a third as far as when the same variance is taken
+    as white, and its claimed sigma covers the error it makes, which the white one's does
+    not. Moving, the stated variance stays white: the two trackers are identical until the
+    stop."""
+    stated_m2 = 30.0**2
+    r = R.copy()
+    r[0::2] += stated_m2
+    excess = np.full(3, stated_m2)
+    rng = np.random.default_rng(9)
+    held, white = Tracker(_design(MotionKind.KINEMATIC)), Tracker(_design(MotionKind.KINEMATIC))
+    speed = np.concatenate([np.full(55, 10.0), [8.0, 6.0, 4.0, 2.0], np.zeros(101)])  # m/s
+    north = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]))])
+    for k in range(len(speed)):
+        pos = np.array([0.0, north[k], 0.0])
+        if speed[k] > 0.0:
+            pos += rng.normal(0.0, 30.0, 3)
+        else:
+            pos += np.array([0.0, 40.0, 0.0]) + rng.normal(0.0, 2.0, 3)
+        vel = np.array([0.0, speed[k], 0.0]) + rng.normal(0.0, SIGMA_V_MPS / 3.0, 3)
+        held.step(1.0, _z(pos, vel), r, excess)
+        white.step(1.0, _z(pos, vel), r)
+        if speed[k] > 0.0:
+            np.testing.assert_array_equal(held.x, white.x)
+    err_held, err_white = held.position_m[1] - north[-1], white.position_m[1] - north[-1]
+    assert err_white > 20.0 and err_held < err_white / 3.0
+    assert abs(err_held) < 2.0 * math.sqrt(held.reported_position_var_m2[1])
+    assert abs(err_white) > 2.0 * math.sqrt(white.reported_position_var_m2[1])

@@ -517,10 +517,15 @@ class FixFilter:
         dt = 0.0 if self.last_time_s is None else time_s - self.last_time_s
         self.last_time_s = time_s
         r = self.scaler.variances(gst, dt)
-        if self._error_var_m2 is not None:
-            r = stated_position_variances(r, gst, self._error_var_m2)
         fresh = not self.bank.started
-        report = self.engine.step(dt, z, r)
+        report: StepReport | TrackerStep
+        if self._error_var_m2 is not None and isinstance(self.engine, Tracker):
+            stated = stated_position_variances(r, gst, self._error_var_m2)
+            excess_m2 = stated[0::2] - r[0::2]
+            r = stated
+            report = self.engine.step(dt, z, r, excess_m2)
+        else:
+            report = self.engine.step(dt, z, r)
         if self.on_step is not None:
             c = self.counters
             resets = c.quality_resets + c.streak_resets + c.reanchors
