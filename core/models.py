@@ -204,9 +204,14 @@ def error_transition(model: ErrorModel, dt_s: float) -> tuple[FloatArray, FloatA
 def van_loan(A: FloatArray, noise_density: float, dt_s: float) -> tuple[FloatArray, FloatArray]:
     """(Phi, Q) by Van Loan's method for noise input G = e_n (the last state), MODEL.md 4.
 
-    E = expm([[-A, G q G^T], [0, A^T]] dt) = [[., E12], [0, E22]];
-    Phi = E22^T, Q = Phi E12. The test oracle for the closed forms; it costs a
-    matrix exponential of twice the state size, too slow for every epoch.
+    E = expm([[-A, G q G^T], [0, A^T]] h) = [[., E12], [0, E22]];
+    Phi(h) = E22^T, Q(h) = Phi E12. The block exp(-A h) grows as e^(rate h) for a decay
+    rate of A, and Q = Phi E12 cancels that growth: over a long interval (a Singer
+    manoeuvre of 2 s over a 150 s gap: e^75) nothing of Q would be left. So h = dt / 2^m
+    with rate * h <= 1 (``rate`` = the largest |A_ii|, a decay rate of the forms used
+    here), and the interval is doubled m times, exactly:
+    Phi(2h) = Phi(h)^2, Q(2h) = Phi(h) Q(h) Phi(h)^T + Q(h). The test oracle for the
+    closed forms, and the Singer block's discretisation.
     """
     from scipy.linalg import expm  # the oracle only; keep scipy out of the daemon's path
 
@@ -217,9 +222,14 @@ def van_loan(A: FloatArray, noise_density: float, dt_s: float) -> tuple[FloatArr
     m[:n, :n] = -A
     m[:n, n:] = gqg
     m[n:, n:] = A.T
-    e = expm(m * dt_s)
+    rate_dt = float(np.abs(np.diag(A)).max()) * dt_s
+    doublings = math.ceil(math.log2(rate_dt)) if rate_dt > 1.0 else 0
+    e = expm(m * (dt_s / 2.0**doublings))
     phi = e[n:, n:].T
     q = phi @ e[:n, n:]
+    for _ in range(doublings):
+        q = phi @ q @ phi.T + q
+        phi = phi @ phi
     return np.asarray(phi, dtype=np.float64), np.asarray(0.5 * (q + q.T), dtype=np.float64)
 
 

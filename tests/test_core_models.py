@@ -145,3 +145,20 @@ def test_variance_of_the_time_average_matches_its_integral(span_s: float) -> Non
     if span_s >= 1.0e6:
         x = 1.0e-3 * span_s
         assert model.mean_variance_m2(span_s) == pytest.approx(1.5**2 * 2 * (2 * x - 3) / x**2)
+
+
+def test_van_loan_over_a_long_gap_equals_its_one_second_steps() -> None:
+    """A Singer manoeuvre block (tau_a 2 s) over a 150 s gap: exp(-A dt) alone grows as
+    e^75 and would leave nothing of Q. Doubled from a short step, (Phi, Q) equal the
+    composition of 150 one-second steps, Q symmetric positive definite."""
+    tau, sigma_a = 2.0, 4.0
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0 / tau]])
+    density = 2.0 * sigma_a**2 / tau
+    phi1, q1 = van_loan(A, density, 1.0)
+    phi_n, q_n = np.eye(3), np.zeros((3, 3))
+    for _ in range(150):
+        phi_n, q_n = phi1 @ phi_n, phi1 @ q_n @ phi1.T + q1
+    phi, q = van_loan(A, density, 150.0)
+    assert _rel(phi, phi_n) < 1e-9
+    assert _rel(q, q_n) < 1e-9
+    assert np.all(np.linalg.eigvalsh(q) > 0.0)
