@@ -9,7 +9,7 @@ import numpy as np
 
 from markovgps.core.frames import LocalFrame
 from markovgps.core.measurement import GstScaler
-from markovgps.daemon.config import DEFAULTS
+from markovgps.daemon.config import DEFAULTS, MotionConfig, MotionModel
 from markovgps.daemon.service.gpsd_json import markovgps_object
 from markovgps.daemon.tracking.build import filter_from_config
 from markovgps.daemon.tracking.fix_filter import FilterSettings, FixFilter
@@ -210,7 +210,9 @@ def test_a_bad_time_tag_or_an_absurd_fix_never_moves_the_served_fix() -> None:
     time 27 years back, and 73 ahead), a clock step back beyond outage_limit_s, a fix 4000
     km off, and after a real 60 s outage a second fix 4000 km off. The served position never
     moves by more than the fixes' own noise would move it, the planted epochs are counted,
-    and the filter restarts after the outage from the fixes that confirm each other."""
+    and the filter restarts after the outage from the fixes that confirm each other. An epoch
+    whose time tag jumped is served without a position: over such a jump a vehicle could be
+    anywhere (the static model's case is the next test)."""
     ff = filter_from_config(DEFAULTS)
     limit = ff.settings.outage_limit_s
     rng = np.random.default_rng(11)
@@ -223,6 +225,9 @@ def test_a_bad_time_tag_or_an_absurd_fix_never_moves_the_served_fix() -> None:
         66: {"lat_deg": 10.0},
         131: {"lat_deg": 10.0},  # the second fix after the outage (70-129 missing)
     }
+    # after the outage, 130 and 131 (4000 km off) do not confirm each other, nor 131 and 132:
+    # the filter restarts at 133 from 132, the fix it confirms
+    jumped = (60, 62, 64, 130, 131, 132)
     served = []
     for k in [*range(70), *range(130, 160)]:
         fields = {
@@ -233,20 +238,53 @@ def test_a_bad_time_tag_or_an_absurd_fix_never_moves_the_served_fix() -> None:
         served.append((k, out))
     frame = LocalFrame(48.0, 11.0, 500.0)
     for k, out in served:
+        if k in jumped:
+            assert out.epoch.mode is FixMode.NO_FIX and not out.epoch.has_position, k
+            assert out.raw.has_position and not out.filtered, k  # the receiver's, kept
+            continue
         e, n, _ = frame.to_enu(out.epoch.lat_deg, out.epoch.lon_deg, 500.0)
         assert math.hypot(float(e), float(n)) < 5.0, k  # 4000 km never served
     c = ff.counters
     assert c.time_rejects >= 3 and c.clock_resets == 0 and c.reinits == 0
     before = {k: out for k, out in served}
-    for k in (60, 62, 64, 66):  # held or rejected: the estimate of the epoch before
-        a, b = before[k - 1].epoch, before[k].epoch
-        moved = (
-            frame.to_enu(b.lat_deg, b.lon_deg, 500.0)[0]
-            - frame.to_enu(a.lat_deg, a.lon_deg, 500.0)[0]
-        )
-        assert abs(float(moved)) < 0.5, k
+    a, b = before[65].epoch, before[66].epoch  # rejected: the estimate of the epoch before
+    moved = (
+        frame.to_enu(b.lat_deg, b.lon_deg, 500.0)[0] - frame.to_enu(a.lat_deg, a.lon_deg, 500.0)[0]
+    )
+    assert abs(float(moved)) < 0.5
     assert before[159].filtered  # restarted after the outage, from confirmed fixes
     report = before[159].report
     assert report is not None
     obj = markovgps_object(report, raw=before[159].raw)
     assert obj["nTimeRej"] == c.time_rejects and obj["nReject"] == c.rejected_rows >= 1
+
+
+def test_a_static_antenna_keeps_its_estimate_over_a_time_jump() -> None:
+    """With ``model = "static"`` the position cannot have moved over any jump of the time
+    tag: the held epoch is served as the last estimate, unmoved."""
+    cfg = dataclasses.replace(DEFAULTS, motion=MotionConfig(model=MotionModel.STATIC,
+                              alpha_per_s=1.0, sigma_x_mps=0.0))  # fmt: skip
+    ff = filter_from_config(cfg)
+    t0 = 1.7e9
+    for k in range(30):
+        last = ff.process(_epoch(t0 + k, lat_deg=48.0 + 1e-6 * (k % 3)))
+    held = ff.process(_epoch(t0 + 29 - 27 * 365.25 * 86400.0, lat_deg=48.01))
+    assert ff.counters.time_rejects == 1
+    assert held.epoch.has_position and held.epoch.mode is FixMode.FIX_3D
+    assert held.epoch.lat_deg == last.epoch.lat_deg and held.epoch.lon_deg == last.epoch.lon_deg
+
+
+def test_a_receiver_at_30_s_has_no_outage_at_every_epoch() -> None:
+    """A RINEX session at its 30 s interval (GEONET's epochs are 30.00003 s apart once the
+    receiver clock is solved): the outage limit is twice the receiver's own interval, so no
+    epoch is held for its time tag and each is filtered; a real gap of four intervals is
+    still an outage."""
+    ff = filter_from_config(DEFAULTS)
+    assert ff.settings.outage_limit_s == 30.0
+    t = 1.7e9
+    outs = []
+    for k in range(20):
+        t += 30.00003 if k != 10 else 120.0
+        outs.append(ff.process(_epoch(t, lat_deg=48.0 + 1e-6 * (k % 3))))
+    assert ff.counters.time_rejects == 1  # the 120 s gap, held until the next epoch
+    assert sum(o.filtered for o in outs) == 19

@@ -49,12 +49,19 @@ Policies (each counted in :class:`FilterCounters`):
 * **Gate**: after ``reject_streak_reset`` consecutive rejected epochs the
   error state restarts; after twice as many the whole filter restarts from the
   next fix. A stuck filter therefore recovers instead of locking out.
-* **Gaps**: any dt is exact; a gap longer than ``outage_limit_s`` restarts
-  the filter (the bank does this). **Time running backwards**: an epoch no
+* **Gaps**: any dt is exact; a gap longer than ``outage_limit_s`` (or than twice the
+  receiver's own interval, where that is longer: a 30 s RINEX session) restarts the
+  filter (the bank does this). **Time running backwards**: an epoch no
   later than the last one is stale (a repeat, or out of order) and passes raw
   (``out_of_order``); a step back of more than ``outage_limit_s`` is a reset of
   the receiver's clock (or a replay starting its next pass), and the filter
-  restarts from that epoch (``clock_resets``), as after an outage.
+  restarts from that epoch (``clock_resets``), as after an outage. With the robust
+  tracker, an epoch whose time tag jumped (ahead beyond ``outage_limit_s``, or back) is
+  held until the next epoch confirms the new time base (``time_rejects``): a bad date must
+  not restart the filter at a bad fix. A held epoch is served as the last estimate only
+  where that estimate, predicted over the jump, is still as good as a fix (a static
+  model's position does not move); otherwise, a vehicle that may have driven on, it is
+  served without a position (``NO_FIX``), never as a stale fix that looks good.
 * **R**: the configured white variances, scaled per epoch by the receiver's
   GST figures relative to their own running level (core/measurement.py); for
   the robust tracker, the position rows' white variance is also at least the
@@ -73,6 +80,8 @@ from __future__ import annotations
 
 import logging
 import math
+import statistics
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -253,6 +262,10 @@ class FixFilter:
         #: Called with every Kalman step as it was fed to the engine (``replay --smooth``).
         self.on_step: Callable[[FilterStep], None] | None = None
         self._resets_at_step = 0
+        # the receiver's last intervals between epochs (s) and the last epoch's time tag
+        self._intervals: deque[float] = deque(maxlen=5)
+        self._seen_s: float | None = None
+        self._limit_s = settings.outage_limit_s
         # the epoch whose time tag jumped, awaiting confirmation: (time_s, east/north m)
         self._pending_time: tuple[float, tuple[float, float] | None] | None = None
 
@@ -356,8 +369,9 @@ class FixFilter:
         c.epochs += 1
         if epoch.time_s is None:
             return self._raw(epoch)
+        limit_s = self._gap_limit_s(epoch.time_s)
         if self.last_time_s is not None and epoch.time_s <= self.last_time_s:
-            if self.last_time_s - epoch.time_s <= self.settings.outage_limit_s:
+            if self.last_time_s - epoch.time_s <= limit_s:
                 c.out_of_order += 1
                 return self._raw(epoch)
             if self.tracker_design is not None and not self._time_confirmed(epoch):
@@ -369,7 +383,7 @@ class FixFilter:
         elif (
             self.tracker_design is not None
             and self.last_time_s is not None
-            and epoch.time_s - self.last_time_s > self.settings.outage_limit_s
+            and epoch.time_s - self.last_time_s > limit_s
             and self.bank.started
             and not self._time_confirmed(epoch)
         ):
@@ -469,6 +483,21 @@ class FixFilter:
             )
         return derived
 
+    def _gap_limit_s(self, time_s: float) -> float:
+        """The longest interval (s) that is no outage at this epoch: ``outage_limit_s``, or
+        twice the receiver's own interval (the median of its last five) where that is longer:
+        a 30 s RINEX session (its epochs 30.00003 s apart) has no outage at every epoch. Also
+        the engine's restart limit."""
+        if self._seen_s is not None and time_s > self._seen_s:
+            self._intervals.append(time_s - self._seen_s)
+        self._seen_s = time_s
+        limit = self.settings.outage_limit_s
+        if self._intervals:
+            limit = max(limit, 2.0 * statistics.median(self._intervals))
+        self._limit_s = limit
+        self.bank.outage_limit_s = limit
+        return limit
+
     def _time_confirmed(self, epoch: Epoch) -> bool:
         """True when ``epoch``, whose time tag jumped (an outage, a clock step, a bad date),
         is confirmed by the one before it: that epoch jumped to a time within
@@ -481,7 +510,7 @@ class FixFilter:
         assert epoch.time_s is not None
         pending, self._pending_time = self._pending_time, None
         here = self._horizontal_m(epoch)
-        if pending is not None and 0.0 < epoch.time_s - pending[0] <= self.settings.outage_limit_s:
+        if pending is not None and 0.0 < epoch.time_s - pending[0] <= self._limit_s:
             there = pending[1]
             if here is None or there is None:
                 return True
@@ -502,14 +531,28 @@ class FixFilter:
         return float(e), float(n)
 
     def _held(self, epoch: Epoch) -> SmoothedFix:
-        """An epoch whose time tag is not trusted: the last estimate, unmoved, is served."""
+        """An epoch whose time tag is not trusted: the last estimate, unmoved, where it is
+        still good over the jump (:meth:`_holds_over`), else no fix (module docstring)."""
         if self.frame is None or not self.bank.started:
             return self._raw(epoch)
-        x = self.bank.x.tolist()
         report = self.bank.last_step if isinstance(self.bank, Tracker) else None
-        if report is None:
+        if report is None or epoch.time_s is None or self.last_time_s is None:
             return self._raw(epoch)
-        return self._smoothed(epoch, report, x)
+        if not self._holds_over(abs(epoch.time_s - self.last_time_s)):
+            return SmoothedFix(_without_fix(epoch), epoch, False, None, None)
+        return self._smoothed(epoch, report, self.bank.x.tolist())
+
+    def _holds_over(self, gap_s: float) -> bool:
+        """True when the estimate, predicted over ``gap_s`` (capped at a day), keeps a
+        horizontal position variance within the modelled error's own: a fix's worth."""
+        design, error_var = self.tracker_design, self._error_var_m2
+        if design is None or error_var is None:
+            return False
+        phi, q = design.transition(min(gap_s, 86_400.0))
+        i = design.position_index[:2]
+        P = self.bank.P
+        predicted = (phi[i] @ P @ phi[i].T + q[np.ix_(i, i)]).diagonal()
+        return bool(predicted.sum() <= error_var[0] + error_var[1])
 
     def _step(
         self, time_s: float, z: FloatArray, gst: tuple[float | None, ...] | None
@@ -671,6 +714,12 @@ class FixFilter:
             velocity_set_aside=c.velocity_set_aside if robust else None,
         )
         return SmoothedFix(smoothed, epoch, True, unc, report)
+
+
+def _without_fix(epoch: Epoch) -> Epoch:
+    """``epoch`` as a time tag without a fix: no position, velocity or height."""
+    return Epoch(epoch.device, epoch.time_s, FixMode.NO_FIX, epoch.status,
+                 protocol=epoch.protocol)  # fmt: skip
 
 
 def _confirm_allowance_m(confirm_m: float, epoch: Epoch) -> float:
