@@ -32,7 +32,12 @@ its Van Loan exponential (:func:`.models.van_loan`), the fast GM1 by exp(-dt/tau
   its fixes like the ``static`` model (the Singer acceleration of max_accel / 2 over
   every second would random-walk the position by ~0.15 m a step), and the first
   interval whose end is moving is an ordinary Singer step, so a start is no outlier. The
-  vertical axis follows the horizontal detector (NMEA gives no climb rate). When motion
+  vertical axis follows the horizontal detector (NMEA gives no climb rate).
+  **A speed bound** (``Motion.max_speed_mps``; the daemon sets 3 m/s vertically, a road
+  vehicle's climb): where the receiver gives no velocity on the axis, each moving epoch
+  takes the pseudo-measurement v = 0 with variance max_speed^2. Singer's velocity is a
+  random walk; inferred from the heights of a few satellites (tens of metres of noise)
+  alone it ran to 14 m/s and carried the served height hundreds of metres off. When motion
   resumes, an axis that measures no velocity restarts its error state: standing, the held
   position and the error were told apart only by their priors, and moving without a
   velocity the fixes alone carry the position (else a car's height drifts by metres from
@@ -73,9 +78,12 @@ moves the state in full). A velocity row is not taken when
 * or the epoch's *position contradicts* it: with y = (y_p, y_v) and S their joint 2 x 2
   innovation covariance, the position's innovation given the Doppler,
   y_p|v = y_p - S_pv / S_vv y_v (variance S_pp - S_pv^2 / S_vv), exceeds
-  ``contradict_sigma`` while y_p alone is within ``huber_k``: the fix shows the motion
-  predicted without the Doppler, not the displacement the Doppler implies. A real
-  braking moves both rows together as the Singer covariance links them, and passes.
+  ``contradict_sigma`` while y_p alone is within ``huber_k`` and |y_p| < |y_p|v|: the fix
+  shows the motion predicted without the Doppler, not the displacement the Doppler
+  implies. A real braking moves both rows together as the Singer covariance links them,
+  and passes. The last condition keeps one bad fix after an outage (the prediction then
+  so uncertain that any fix is "within huber_k") from overruling the Doppler: a fix no
+  nearer the prediction without the Doppler than the one with it shows nothing about it.
 
 A receiver solves its three velocity components at once, so a bad horizontal component
 discards the epoch's whole Doppler solution. After ``break_epochs`` consecutive rejected
@@ -90,6 +98,13 @@ confirm each other, so this is no single bad fix):
 * if the offset is one the error can make (within 4 sigma of its stationary spread plus a
   step), the error state restarts from its stationary law and absorbs it (``error_resets``);
 * otherwise the position restarts from the raw fix (``reinits``), velocity kept.
+
+Outlying fixes that scatter too widely to confirm each other stay rejected, unless
+``drift_epochs`` (8) of them in a row lie on one side of the estimate (their mean offset
+beyond ``confirm_m`` and 3 standard errors of their scatter): then the estimate is what is
+wrong (it took one bad fix after an outage, or coasted on a bad velocity, and the
+receiver's fixes scatter by tens of metres), and the position restarts at the prediction
+moved by their median offset, with their scatter as its variance (``reinits``).
 
 A single absurd fix is rejected and never moves the estimate; a restart takes its position
 only from fixes that the following epochs confirm.
@@ -160,6 +175,10 @@ class Motion:
     velocity: VehicleModel | None = None
     max_accel_mps2: float = 8.0
     manoeuvre_s: float = 2.0
+    #: a bound on the speed along this axis (m/s; None: none): where the receiver gives
+    #: no velocity on it, a moving ``kinematic`` block takes the pseudo-measurement
+    #: v = 0 +- max_speed_mps at each epoch (a road vehicle's climb rate, vertically)
+    max_speed_mps: float | None = None
 
     def __post_init__(self) -> None:
         if self.kind is MotionKind.GM_VELOCITY and self.velocity is None:
@@ -286,6 +305,7 @@ class Robustness:
     reject_sigma: float = 8.0
     break_sigma: float = 4.0
     break_epochs: int = 3
+    drift_epochs: int = 8
     confirm_m: float = 5.0
     adapt_gain: float = 0.02
     adapt_rate: float = 0.1
@@ -712,6 +732,13 @@ class Tracker:
                     self.counters.rejected_velocity += 1
                 elif w < 1.0:
                     self.counters.downweighted_velocity += 1
+        for a in range(3):
+            # an unmeasured velocity is bounded by the axis's speed limit (class Motion)
+            vi, motion = self.design.velocity_index(a), self.design.motion[a]
+            limit = motion.max_speed_mps
+            moving = still is None and not restart and motion.kind is MotionKind.KINEMATIC
+            if moving and vi is not None and limit is not None and math.isnan(z[2 * a + 1]):
+                self._plain_update([vi], 0.0, limit * limit)
         if not restart:
             self._watch_velocity(dt_s, z, r, w_all)
         step_var = [self.design.error[a].step_sigma_m ** 2 for a in range(3)]
@@ -904,6 +931,8 @@ class Tracker:
             return False
         s_cond = s_pp - s_pv * s_pv / s_vv
         y_cond = y_p - s_pv / s_vv * y_v
+        if abs(y_p) >= abs(y_cond):
+            return False  # the fix lies no nearer the motion predicted without the Doppler
         return bool(s_cond > 0.0 and y_cond * y_cond > rb.contradict_sigma**2 * s_cond)
 
     def _robust_update(
@@ -932,13 +961,13 @@ class Tracker:
         they stay rejected), "error" for an error reset, "reinit" for a re-init."""
         rb = self.design.robust
         recent = np.array(self._outlying[-rb.break_epochs :])
-        self._outlying = []
         spread = np.nanmax(np.abs(recent - np.nanmean(recent, axis=0)), axis=0)
         # fixes confirm each other within confirm_m, or within 2 sigma of their white error
         # when the receiver states a larger one (module docstring, "receiver's scale")
         confirm_m = max(rb.confirm_m, 2.0 * math.sqrt(max(r[0], r[2])))
         if np.nanmax(spread[:2]) > confirm_m:
-            return "none"
+            return self._one_sided_break(z, r, confirm_m)
+        self._outlying = []
         offset = np.nan_to_num(np.nanmean(recent, axis=0))
         plausible = all(
             abs(offset[a])
@@ -970,6 +999,39 @@ class Tracker:
             self.P[i, :] = 0.0
             self.P[:, i] = 0.0
             self.P[i, i] = r[2 * a] + self.design.error[a].variance_m2
+        return "reinit"
+
+    def _one_sided_break(self, z: FloatArray, r: FloatArray, confirm_m: float) -> str:
+        """Outlying fixes that scatter too widely to confirm each other ("none": they stay
+        rejected), unless ``drift_epochs`` of them in a row lie on one side of the
+        estimate: a horizontal mean offset beyond both ``confirm_m`` and 3 standard errors
+        of their scatter. Then the estimate is what is wrong (it coasted on a bad velocity,
+        or took one bad fix after an outage): the position restarts at the prediction
+        moved by the window's median offset, as uncertain as the fixes scatter
+        (``reinits``)."""
+        rb = self.design.robust
+        self._outlying = self._outlying[-rb.drift_epochs :]
+        window = np.array(self._outlying)
+        n = len(window)
+        if n < rb.drift_epochs:
+            return "none"
+        mean = np.nanmean(window[:, :2], axis=0)
+        sd = np.nanstd(window[:, :2], axis=0, ddof=1)
+        if not np.any(np.abs(mean) > np.maximum(confirm_m, 3.0 * sd / math.sqrt(n))):
+            return "none"
+        self._outlying = []
+        self.counters.reinits += 1
+        self.reset_error_state()
+        for a in range(3):
+            column = window[:, a]
+            if math.isnan(z[2 * a]) or np.isnan(column).all():
+                continue
+            i = self.design.offsets[a]
+            self.x[i] += float(np.nanmedian(column))
+            scatter = float(np.nanvar(column, ddof=1)) if np.isfinite(column).sum() > 1 else 0.0
+            self.P[i, :] = 0.0
+            self.P[:, i] = 0.0
+            self.P[i, i] = max(scatter, r[2 * a] + self.design.error[a].variance_m2)
         return "reinit"
 
     def _plain_update(self, rows: list[int], z: float, r: float) -> None:

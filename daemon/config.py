@@ -347,6 +347,8 @@ class MotionConfig:
 #: sigma_a = MAX_ACCEL / 2 and a Doppler velocity that changes by no more than MAX_ACCEL * dt
 #: is taken at full weight (core/tracker.py).
 MAX_ACCEL_MPS2 = 8.0
+#: The largest climb rate of a road vehicle, m/s: a 10 % grade at 30 m/s.
+MAX_CLIMB_MPS = 3.0
 
 
 #: The alpha (1/s) and sigma_x (m/s) of each motion model.
@@ -929,7 +931,7 @@ def tracker_design(cfg: Config) -> TrackerDesign:
     else:
         motion = Motion(MotionKind.GM_VELOCITY, vehicle_model(cfg), MAX_ACCEL_MPS2)
     # vertically a road vehicle accelerates far less (grade changes, bumps): an eighth
-    vertical = replace(motion, max_accel_mps2=MAX_ACCEL_MPS2 / 8.0)
+    vertical = replace(motion, max_accel_mps2=MAX_ACCEL_MPS2 / 8.0, max_speed_mps=MAX_CLIMB_MPS)
     errors = []
     for axis in cfg.filter.error.axes:
         errors.append(

@@ -3,6 +3,7 @@ fix never moves the estimate, a static antenna smooths without a singular matrix
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -273,3 +274,93 @@ def test_stated_multipath_of_a_standing_antenna_is_one_error_over_the_stop() -> 
     assert err_white > 20.0 and err_held < err_white / 3.0
     assert abs(err_held) < 2.0 * math.sqrt(held.reported_position_var_m2[1])
     assert abs(err_white) > 2.0 * math.sqrt(white.reported_position_var_m2[1])
+
+
+def _walking_north(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) true positions and Doppler velocities of an antenna walking north at 1.5 m/s."""
+    truth = np.zeros((n, 3))
+    truth[:, 1] = 1.5 * np.arange(n)
+    vel = np.tile([0.0, 1.5, 0.0], (n, 1)) + rng.normal(0.0, SIGMA_V_MPS, (n, 3))
+    return truth, vel
+
+
+def test_one_bad_fix_after_an_outage_does_not_overrule_the_doppler() -> None:
+    """After 8 s without fixes, the first fix lies 200 m off while the Doppler goes on as
+    before. That fix is no nearer the motion predicted without the Doppler than the one
+    with it, so it cannot show the Doppler wrong: the velocity stays the Doppler's (taken
+    as a contradicted Doppler, the fix's jump became a velocity of 40 m/s), and the fixes
+    after it bring the position back."""
+    rng = np.random.default_rng(21)
+    truth, vel = _walking_north(60, rng)
+    tr = Tracker(_design(MotionKind.KINEMATIC))
+    for k in range(60):
+        if 30 <= k < 38:
+            tr.step(1.0, np.full(6, np.nan), R)
+            continue
+        pos = truth[k] + rng.normal(0.0, SIGMA_P_M, 3)
+        if k == 38:
+            pos = pos + np.array([0.0, -200.0, 0.0])
+        step = tr.step(1.0, _z(pos, vel[k]), R)
+        if k == 38:
+            assert step.weight[3] == 1.0  # the Doppler taken
+        assert abs(tr.velocity_mps[1] - 1.5) < 3.0, k
+    assert abs(tr.position_m[1] - truth[-1, 1]) < 3.0
+
+
+def test_scattered_fixes_all_on_one_side_restart_the_position() -> None:
+    """The estimate is 150 m south of the antenna (as after a bad fix), and the fixes
+    scatter by 30 m: never within confirm_m of each other, so no three confirm a jump. All
+    on one side, drift_epochs of them in a row restart the position at their median
+    offset: the estimate is back among the fixes. Outliers on both sides (40 m north and
+    south in turn) restart nothing: the Doppler carries the estimate through them."""
+    rb = _design(MotionKind.KINEMATIC).robust
+    assert rb.drift_epochs <= 20 - rb.break_epochs
+    for one_sided in (True, False):
+        rng = np.random.default_rng(22)
+        truth, vel = _walking_north(40, rng)
+        tr = Tracker(_design(MotionKind.KINEMATIC))
+        for k in range(40):
+            pos = truth[k] + rng.normal(0.0, SIGMA_P_M, 3)
+            if k >= 20 and one_sided:
+                pos += np.array([0.0, 150.0, 0.0]) + rng.normal(0.0, 30.0, 3)
+            elif k >= 20:
+                pos += np.array([0.0, 40.0 if k % 2 else -40.0, 0.0])
+            tr.step(1.0, _z(pos, vel[k]), R)
+        if one_sided:  # within the fixes' own scatter (2 sigma) of their centre
+            assert tr.counters.reinits >= 1
+            assert abs(tr.position_m[1] - truth[-1, 1] - 150.0) < 60.0
+        else:
+            assert tr.counters.reinits == 0
+            assert abs(tr.position_m[1] - truth[-1, 1]) < 3.0
+
+
+def test_an_unmeasured_climb_rate_stays_a_road_vehicles() -> None:
+    """NMEA gives no climb rate: driving, the height is its fixes. With the heights of a
+    few satellites (50 m of noise, where the model expects a metre) the vertical velocity,
+    bounded by the axis's speed limit, stays within a few of it and the served height
+    within 30 % of the raw heights' error; unbounded, the velocity runs to tens of m/s
+    and the height is served worse than raw."""
+    rng = np.random.default_rng(23)
+    truth, vel = _walking_north(120, rng)
+    truth[:, 1] *= 8.0  # a car at 12 m/s
+    vel[:, 1] *= 8.0
+    vel[:, 2] = np.nan
+    heights = rng.normal(0.0, 50.0, 120)
+    raw_rms = float(np.sqrt(np.mean(heights**2)))
+    for limit in (3.0, None):
+        design = _design(MotionKind.KINEMATIC)
+        up = dataclasses.replace(design.motion[2], max_speed_mps=limit)
+        design = dataclasses.replace(design, motion=(design.motion[0], design.motion[1], up))
+        tr = Tracker(design)
+        climb, served = [], []
+        for k in range(120):
+            pos = truth[k] + rng.normal(0.0, SIGMA_P_M, 3)
+            pos[2] = heights[k]
+            tr.step(1.0, _z(pos, vel[k]), R)
+            climb.append(abs(tr.velocity_mps[2]))
+            served.append(tr.position_m[2])
+        served_rms = float(np.sqrt(np.mean(np.square(served))))
+        if limit is not None:
+            assert max(climb) < 10.0 * limit and served_rms < 1.3 * raw_rms
+        else:
+            assert max(climb) > 10.0 * 3.0 and served_rms > 1.3 * raw_rms
