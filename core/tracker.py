@@ -107,7 +107,11 @@ receiver's fixes scatter by tens of metres), and the position restarts at the pr
 moved by their median offset, with their scatter as its variance (``reinits``).
 
 A single absurd fix is rejected and never moves the estimate; a restart takes its position
-only from fixes that the following epochs confirm.
+only from fixes that the following epochs confirm. So does the start: its first fix awaits
+the next one, and a next fix beyond ``break_sigma`` of it starts the filter again from
+itself (``reinits``; a receiver's first fixes after a cold start are often tens of metres
+off, and the next ones would otherwise be rejected as outliers of a start nobody
+confirmed).
 
 **The receiver's scale.** The white variance r_p of a position row is the caller's; where
 the receiver states its own sigmas, the daemon sets it by
@@ -563,6 +567,7 @@ class Tracker:
         self.r_scale = np.ones(3)
         self._nis_avg = np.ones(3)
         self._outlying: list[FloatArray] = []
+        self._unconfirmed = True  # the start's fix, until the next one agrees with it
         self._span_s = 0.0  # time since the last restart (s)
         self._still_span_s = 0.0  # time standing still without a break (s)
         self._stepped = np.zeros(3, dtype=bool)  # axes whose error state restarted since
@@ -573,9 +578,10 @@ class Tracker:
 
     # -- state management ------------------------------------------------------------
     def reset(self, position_m: FloatArray | None = None) -> None:
-        """Restart from the prior."""
+        """Restart from the prior; the first fix then awaits the next one's confirmation."""
         self.x, self.P = self.design.prior(position_m)
         self.started = False
+        self._unconfirmed = True
         self._outlying = []
         self._span_s = 0.0
         self._still_span_s = 0.0
@@ -587,7 +593,13 @@ class Tracker:
         self.x = np.array(x, dtype=np.float64)
         self.P = np.array(P, dtype=np.float64)
         self.started = False
+        self._unconfirmed = False  # a saved state, checked against the first fix
         self._outlying = []
+
+    def await_confirmation(self) -> None:
+        """Treat the estimate as a start's: the next fix, if beyond ``break_sigma`` of it,
+        starts the filter again from itself (the receiver changed its kind of solution)."""
+        self._unconfirmed = True
 
     def shift_position(self, delta_m: FloatArray) -> None:
         """Add ``delta_m`` (3,) to the position estimates (a change of the frame's origin)."""
@@ -712,6 +724,12 @@ class Tracker:
                 for a in range(3):
                     i = self.design.offsets[a]
                     self.P[i, i] += self.q_pos_m2_per_s[a] * dt_s
+            if self._unconfirmed and self._fix_outlying(z, r):
+                # the start's fix is one this fix does not confirm: start again from here
+                self.counters.reinits += 1
+                self.reset(np.array([0.0 if math.isnan(v) else v for v in z[0::2]]))
+                phi = np.eye(N)
+                self.started = restart = True
         x_pred, P_pred = self.x.copy(), self.P.copy()
         y_all, t_all, w_all = np.zeros(6), np.full(6, -1.0), np.zeros(6)
         rb = self.design.robust
@@ -763,6 +781,8 @@ class Tracker:
                 self.counters.downweighted_position += 1
             if t > rb.break_sigma and not restart:
                 outlying = True
+        if not restart and any(measured[:2]):
+            self._unconfirmed = False
         error_reset = False
         if outlying:
             self._outlying.append(y_all[0::2].copy())
@@ -934,6 +954,19 @@ class Tracker:
         if abs(y_p) >= abs(y_cond):
             return False  # the fix lies no nearer the motion predicted without the Doppler
         return bool(s_cond > 0.0 and y_cond * y_cond > rb.contradict_sigma**2 * s_cond)
+
+    def _fix_outlying(self, z: FloatArray, r: FloatArray) -> bool:
+        """True when this epoch's horizontal fix lies beyond ``break_sigma`` of the
+        prediction on an axis (t = |y| / sqrt(h P h^T + r_p))."""
+        for a in range(2):
+            if math.isnan(z[2 * a]):
+                continue
+            rows = self._pos_rows[a]
+            y = z[2 * a] - float(self.x[rows].sum())
+            s = float(self.P[np.ix_(rows, rows)].sum()) + r[2 * a] * self.r_scale[a]
+            if y * y > self.design.robust.break_sigma**2 * s:
+                return True
+        return False
 
     def _robust_update(
         self, rows: list[int], z: float, r: float, margin: float, extra_var: float

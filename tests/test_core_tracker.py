@@ -364,3 +364,21 @@ def test_an_unmeasured_climb_rate_stays_a_road_vehicles() -> None:
             assert max(climb) < 10.0 * limit and served_rms < 1.3 * raw_rms
         else:
             assert max(climb) > 10.0 * 3.0 and served_rms > 1.3 * raw_rms
+
+
+def test_a_start_from_a_fix_the_next_one_does_not_confirm_starts_again() -> None:
+    """A cold start: the receiver's first fix is 25 m off, the next ones are on the
+    antenna. The start's fix awaits confirmation: the next fix, beyond break_sigma of it,
+    starts the filter again there (counted in ``reinits``) instead of being rejected as an
+    outlier of a start nobody confirmed. A start the next fix confirms restarts nothing."""
+    for first_offset_m, restarts in ((25.0, 1), (0.0, 0)):
+        rng = np.random.default_rng(24)
+        tr = Tracker(_design(MotionKind.KINEMATIC))
+        for k in range(10):
+            pos = rng.normal(0.0, SIGMA_P_M, 3)
+            if k == 0:
+                pos[0] += first_offset_m
+            tr.step(1.0, _z(pos, rng.normal(0.0, SIGMA_V_MPS, 3)), R)
+            if k >= 1:
+                assert abs(tr.position_m[0]) < 3.0, (first_offset_m, k)
+        assert tr.counters.reinits == restarts

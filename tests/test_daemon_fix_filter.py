@@ -236,6 +236,8 @@ def test_a_bad_time_tag_or_an_absurd_fix_never_moves_the_served_fix() -> None:
         } | planted.get(k, {})
         out = ff.process(_epoch(fields.pop("time_s", t0 + k), **fields))
         served.append((k, out))
+        if k == 50:  # a start whose first fix the next did not confirm may restart once
+            reinits_before = ff.counters.reinits
     frame = LocalFrame(48.0, 11.0, 500.0)
     for k, out in served:
         if k in jumped:
@@ -245,7 +247,7 @@ def test_a_bad_time_tag_or_an_absurd_fix_never_moves_the_served_fix() -> None:
         e, n, _ = frame.to_enu(out.epoch.lat_deg, out.epoch.lon_deg, 500.0)
         assert math.hypot(float(e), float(n)) < 5.0, k  # 4000 km never served
     c = ff.counters
-    assert c.time_rejects >= 3 and c.clock_resets == 0 and c.reinits == 0
+    assert c.time_rejects >= 3 and c.clock_resets == 0 and c.reinits == reinits_before
     before = {k: out for k, out in served}
     a, b = before[65].epoch, before[66].epoch  # rejected: the estimate of the epoch before
     moved = (
@@ -288,3 +290,18 @@ def test_a_receiver_at_30_s_has_no_outage_at_every_epoch() -> None:
         outs.append(ff.process(_epoch(t, lat_deg=48.0 + 1e-6 * (k % 3))))
     assert ff.counters.time_rejects == 1  # the 120 s gap, held until the next epoch
     assert sum(o.filtered for o in outs) == 19
+
+
+def test_the_first_3d_fixes_after_2d_ones_are_a_new_solution() -> None:
+    """A cold start's 2-D fixes (a held altitude) sit 80 m from the first 3-D ones: the
+    estimate awaits confirmation as at a start, so the first 3-D fix starts it again
+    there, instead of three epochs of rejections until a model break."""
+    ff = filter_from_config(DEFAULTS)
+    t0 = 1.7e9
+    for k in range(5):
+        ff.process(_epoch(t0 + k, mode=FixMode.FIX_2D, alt_hae_m=None))
+    frame = LocalFrame(48.0, 11.0, 500.0)
+    for k in range(5, 8):
+        out = ff.process(_epoch(t0 + k, lat_deg=48.0 + 80.0 / 111e3))
+        _, n, _ = frame.to_enu(out.epoch.lat_deg, out.epoch.lon_deg, 500.0)
+        assert abs(float(n) - 80.0) < 2.0, k

@@ -41,6 +41,9 @@ Policies (each counted in :class:`FilterCounters`):
   velocity carries the error's rate by definition.
 * **2-D fixes**: the vertical rows are absent, so a held altitude never feeds
   the vertical filter. **No fix**: the filter only predicts.
+* **2-D to 3-D**: the first 3-D fixes after 2-D ones (a held altitude) are a new
+  solution, often tens of metres from the last 2-D fix; the tracker's estimate then
+  awaits confirmation as at a start (core/tracker.py: an outlying fix starts it again).
 * **Fix quality**: when the receiver's quality class changes (autonomous,
   DGPS, RTK) the error state is re-initialised (``reset_on_quality_change``):
   a different correction mode is a different error process. RTK fixes pass
@@ -257,6 +260,7 @@ class FixFilter:
         )
         self.last_time_s: float | None = None
         self._quality: str | None = None
+        self._mode: FixMode | None = None
         self._streak = 0
         self._restore: tuple[SavedState, float, float, str] | None = None
         #: Called with every Kalman step as it was fed to the engine (``replay --smooth``).
@@ -405,6 +409,10 @@ class FixFilter:
                 self.engine.restart_learning()
             c.quality_resets += 1
         self._quality = quality
+        new_solution = self._mode is FixMode.FIX_2D and epoch.mode is FixMode.FIX_3D
+        if new_solution and isinstance(self.engine, Tracker):  # confirmed afresh
+            self.engine.await_confirmation()
+        self._mode = epoch.mode
         if quality == "rtk" and self.settings.rtk_passthrough:
             c.passed_through += 1
             self._restart(epoch)  # resume from here when RTK is lost
