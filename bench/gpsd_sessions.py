@@ -20,11 +20,11 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
+from real_sessions import real_root  # this folder's own module: bench/ is sys.path[0]
 
 from markovgps.core.errors import MarkovGpsError
 from markovgps.core.frames import LocalFrame
@@ -33,13 +33,10 @@ from markovgps.daemon.config import DEFAULTS
 from markovgps.daemon.tracking.build import filter_from_config
 from markovgps.daemon.tracking.session import open_session
 
-REPO = Path(__file__).resolve().parent.parent
-
 
 def gpsd_root() -> Path:
-    override = os.environ.get("MARKOVGPS_TESTDATA")
-    base = Path(override) if override else REPO.parent / "shared" / "testdata"
-    return base / "gpsd"
+    """gpsd's sessions beside the real recordings (real_sessions.py finds the folder)."""
+    return real_root().parent / "gpsd"
 
 
 def session_figures(path: Path) -> dict[str, float] | None:

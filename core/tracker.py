@@ -536,6 +536,11 @@ def axis_blocks(
     )
 
 
+def _fix_position(z: FloatArray) -> FloatArray:
+    """The (3,) position rows of ``z`` (6,), 0 where absent: a restart's position (m)."""
+    return np.array([0.0 if math.isnan(v) else float(v) for v in z[0::2]])
+
+
 def _symmetric(upper: FloatArray, n: int) -> FloatArray:
     """The (T, n, n) symmetric matrices of their row-major upper triangles ``upper`` (T, m)."""
     out = np.empty((upper.shape[0], n, n))
@@ -706,8 +711,7 @@ class Tracker:
         still = self._still_bound(z, r)
         v_prev = self._velocity_posterior()
         if restart:
-            pos = np.array([0.0 if math.isnan(z[2 * a]) else z[2 * a] for a in range(3)])
-            self.reset(pos)
+            self.reset(_fix_position(z))
             phi = np.eye(N)
             self.started = True
         else:
@@ -727,7 +731,7 @@ class Tracker:
             if self._unconfirmed and self._fix_outlying(z, r):
                 # the start's fix is one this fix does not confirm: start again from here
                 self.counters.reinits += 1
-                self.reset(np.array([0.0 if math.isnan(v) else v for v in z[0::2]]))
+                self.reset(_fix_position(z))
                 phi = np.eye(N)
                 self.started = restart = True
         x_pred, P_pred = self.x.copy(), self.P.copy()
@@ -941,9 +945,8 @@ class Tracker:
             return False
         rows = self._pos_rows[axis]
         P = self.P
-        y_p = z[2 * axis] - float(self.x[rows].sum())
+        y_p, s_pp = self._position_innovation(axis, z, r)
         y_v = z[2 * axis + 1] - float(self.x[vi])
-        s_pp = float(P[np.ix_(rows, rows)].sum()) + r[2 * axis] * self.r_scale[axis]
         s_pv = float(P[rows, vi].sum())
         s_vv = float(P[vi, vi]) + r[2 * axis + 1]
         rb = self.design.robust
@@ -955,18 +958,31 @@ class Tracker:
             return False  # the fix lies no nearer the motion predicted without the Doppler
         return bool(s_cond > 0.0 and y_cond * y_cond > rb.contradict_sigma**2 * s_cond)
 
+    def _position_innovation(self, axis: int, z: FloatArray, r: FloatArray) -> tuple[float, float]:
+        """(y, S) of ``axis``'s position row against the current state: y = z_p - h x (m),
+        S = h P h^T + r_p (m^2), r_p with the axis's innovation-matching scale."""
+        rows = self._pos_rows[axis]
+        y = z[2 * axis] - float(self.x[rows].sum())
+        return y, float(self.P[np.ix_(rows, rows)].sum()) + r[2 * axis] * self.r_scale[axis]
+
     def _fix_outlying(self, z: FloatArray, r: FloatArray) -> bool:
         """True when this epoch's horizontal fix lies beyond ``break_sigma`` of the
         prediction on an axis (t = |y| / sqrt(h P h^T + r_p))."""
         for a in range(2):
-            if math.isnan(z[2 * a]):
-                continue
-            rows = self._pos_rows[a]
-            y = z[2 * a] - float(self.x[rows].sum())
-            s = float(self.P[np.ix_(rows, rows)].sum()) + r[2 * a] * self.r_scale[a]
-            if y * y > self.design.robust.break_sigma**2 * s:
-                return True
+            if not math.isnan(z[2 * a]):
+                y, s = self._position_innovation(a, z, r)
+                if y * y > self.design.robust.break_sigma**2 * s:
+                    return True
         return False
+
+    def _set_position(self, axis: int, position_m: float, var_m2: float) -> None:
+        """Restart ``axis``'s position at ``position_m`` (m) with variance ``var_m2``,
+        uncorrelated with the rest of the state (a re-initialisation)."""
+        i = self.design.offsets[axis]
+        self.x[i] = position_m
+        self.P[i, :] = 0.0
+        self.P[:, i] = 0.0
+        self.P[i, i] = var_m2
 
     def _robust_update(
         self, rows: list[int], z: float, r: float, margin: float, extra_var: float
@@ -1025,13 +1041,8 @@ class Tracker:
         self.counters.reinits += 1
         self.reset_error_state()
         for a in range(3):
-            if math.isnan(z[2 * a]):
-                continue
-            i = self.design.offsets[a]
-            self.x[i] = z[2 * a]
-            self.P[i, :] = 0.0
-            self.P[:, i] = 0.0
-            self.P[i, i] = r[2 * a] + self.design.error[a].variance_m2
+            if not math.isnan(z[2 * a]):
+                self._set_position(a, z[2 * a], r[2 * a] + self.design.error[a].variance_m2)
         return "reinit"
 
     def _one_sided_break(self, z: FloatArray, r: FloatArray, confirm_m: float) -> str:
@@ -1060,11 +1071,12 @@ class Tracker:
             if math.isnan(z[2 * a]) or np.isnan(column).all():
                 continue
             i = self.design.offsets[a]
-            self.x[i] += float(np.nanmedian(column))
             scatter = float(np.nanvar(column, ddof=1)) if np.isfinite(column).sum() > 1 else 0.0
-            self.P[i, :] = 0.0
-            self.P[:, i] = 0.0
-            self.P[i, i] = max(scatter, r[2 * a] + self.design.error[a].variance_m2)
+            self._set_position(
+                a,
+                float(self.x[i]) + float(np.nanmedian(column)),
+                max(scatter, r[2 * a] + self.design.error[a].variance_m2),
+            )
         return "reinit"
 
     def _plain_update(self, rows: list[int], z: float, r: float) -> None:

@@ -153,12 +153,17 @@ class FilterCounters:
     clock_resets: int = 0
     #: epochs whose time tag jumped and that the next epochs did not confirm (held)
     time_rejects: int = 0
-    #: epochs whose velocity was set aside as the fix's own difference (no Doppler)
-    velocity_set_aside: int = 0
     restored: bool = False
     #: the robust tracker's own counters (core/tracker.py; its object, not a copy): rows
     #: down-weighted and rejected, model breaks, standing still. None with the Kalman bank.
     robust: TrackerCounters | None = None
+    #: the derived-velocity test (core/velocity_source.py; its object), None where not asked
+    velocity: DerivedVelocityTest | None = None
+
+    @property
+    def velocity_set_aside(self) -> int:
+        """Epochs whose velocity was set aside as the fix's own difference (no Doppler)."""
+        return 0 if self.velocity is None else self.velocity.derived_epochs
 
     @property
     def downweighted(self) -> int:
@@ -256,7 +261,8 @@ class FixFilter:
             LocalFrame(*settings.reference) if settings.reference is not None else None
         )
         self.counters = FilterCounters(
-            robust=self.engine.counters if isinstance(self.engine, Tracker) else None
+            robust=self.engine.counters if isinstance(self.engine, Tracker) else None,
+            velocity=self.velocity_test,
         )
         self.last_time_s: float | None = None
         self._quality: str | None = None
@@ -424,7 +430,6 @@ class FixFilter:
         e, n, u = self.frame.enu_of(epoch.lat_deg, epoch.lon_deg, height or 0.0)
         ve, vn, vu = epoch.velocity_enu_mps()
         if self._velocity_derived(epoch.time_s, float(e), float(n), ve, vn):
-            c.velocity_set_aside += 1
             ve = vn = vu = math.nan
         vertical = epoch.mode >= FixMode.FIX_3D and height is not None
         z = np.array(
