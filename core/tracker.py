@@ -111,7 +111,15 @@ only from fixes that the following epochs confirm. So does the start: its first 
 the next one, and a next fix beyond ``break_sigma`` of it starts the filter again from
 itself (``reinits``; a receiver's first fixes after a cold start are often tens of metres
 off, and the next ones would otherwise be rejected as outliers of a start nobody
-confirmed).
+confirmed). So does an estimate that one fix moved by more than ``break_sigma`` sigmas of
+the receiver's whole error, sqrt(r_p + var_u + step_sigma^2): after a gap the prediction
+can be so uncertain that any fix is taken in full, and the estimate then rests on that one
+fix as a start does (a receiver's first fix after 9 s without one, 190 m off, was held for
+four epochs with a 2 m sigma while the next fixes scattered too widely to confirm each
+other). An estimate that awaits confirmation tests no Doppler velocity against its
+position (it has none of its own to test with), and is reported as such
+(:attr:`TrackerStep.unconfirmed`): the daemon serves it without a position, so that a
+receiver's one bad fix after a start or a gap is never published as a good one.
 
 **The receiver's scale.** The white variance r_p of a position row is the caller's; where
 the receiver states its own sigmas, the daemon sets it by
@@ -432,7 +440,10 @@ class TrackerStep:
     innovation y (m, m/s; 0 where absent), its normalised size t and the weight applied
     (1 full, 0 rejected or absent); ``reinitialised`` True when this step restarted the
     filter (first fix, outage, model break). ``x_pred``/``P_pred``/``phi`` and the
-    posterior ``x``/``P`` are the forward pass for the RTS smoother (N,), (N, N)."""
+    posterior ``x``/``P`` are the forward pass for the RTS smoother (N,), (N, N).
+    ``unconfirmed`` True when the estimate rests on one fix that no other has confirmed
+    yet (a start, or a fix that moved it by more than break_sigma; module docstring): the
+    daemon serves such an epoch without a position."""
 
     innovation: FloatArray
     t: FloatArray
@@ -445,6 +456,7 @@ class TrackerStep:
     x: FloatArray
     P: FloatArray
     position_index: tuple[int, ...]
+    unconfirmed: bool = False
 
     @property
     def accepted(self) -> bool:
@@ -767,6 +779,7 @@ class Tracker:
         measured = [not math.isnan(z[2 * a]) for a in range(3)]
         # the position rows: tested first against the same prediction, then applied
         outlying = False
+        before_m = self.x[self.design.position_index[:2]].copy()
         for a in range(3):
             if not measured[a]:
                 continue
@@ -786,7 +799,7 @@ class Tracker:
             if t > rb.break_sigma and not restart:
                 outlying = True
         if not restart and any(measured[:2]):
-            self._unconfirmed = False
+            self._unconfirmed = self._rests_on_one_fix(before_m, r)
         error_reset = False
         if outlying:
             self._outlying.append(y_all[0::2].copy())
@@ -801,7 +814,7 @@ class Tracker:
         self.P = 0.5 * (self.P + self.P.T)
         self.last_step = TrackerStep(
             y_all, t_all, w_all, restart, error_reset, phi, x_pred, P_pred,
-            self.x.copy(), self.P.copy(), self.design.offsets,
+            self.x.copy(), self.P.copy(), self.design.offsets, self._unconfirmed,
         )  # fmt: skip
         return self.last_step
 
@@ -882,7 +895,9 @@ class Tracker:
             bound = self.design.motion[a].max_accel_mps2 * dt_s + self._noise_bound(
                 prev[1] + r[2 * a + 1]
             )
-            if abs(z[2 * a + 1] - prev[0]) > bound or self._doppler_contradicted(a, vi, z, r):
+            if abs(z[2 * a + 1] - prev[0]) > bound or (
+                not self._unconfirmed and self._doppler_contradicted(a, vi, z, r)
+            ):
                 bad.add(a)
         return {0, 1, 2} if bad & {0, 1} else bad
 
@@ -973,6 +988,20 @@ class Tracker:
                 y, s = self._position_innovation(a, z, r)
                 if y * y > self.design.robust.break_sigma**2 * s:
                     return True
+        return False
+
+    def _rests_on_one_fix(self, before_m: FloatArray, r: FloatArray) -> bool:
+        """True when this epoch's fix moved the horizontal estimate (from ``before_m`` (2,),
+        m) by more than ``break_sigma`` sigmas of the receiver's whole error,
+        sqrt(r_p + var_u + step_sigma^2): the prediction was so uncertain (after a gap)
+        that the estimate now rests on this one fix, as at a start, and it awaits the next
+        fix's confirmation in the same way (module docstring)."""
+        moved = self.x[self.design.position_index[:2]] - before_m
+        for a in range(2):
+            err = self.design.error[a]
+            var = r[2 * a] * self.r_scale[a] + err.variance_m2 + err.step_sigma_m**2
+            if moved[a] * moved[a] > self.design.robust.break_sigma**2 * var:
+                return True
         return False
 
     def _set_position(self, axis: int, position_m: float, var_m2: float) -> None:

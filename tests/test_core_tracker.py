@@ -382,3 +382,32 @@ def test_a_start_from_a_fix_the_next_one_does_not_confirm_starts_again() -> None
             if k >= 1:
                 assert abs(tr.position_m[0]) < 3.0, (first_offset_m, k)
         assert tr.counters.reinits == restarts
+
+
+def test_an_estimate_one_fix_moved_after_a_gap_awaits_the_next_fix() -> None:
+    """After 8 s without fixes the prediction is so uncertain that the first fix, 200 m
+    off, moves the estimate in full; the fixes after it scatter by 30 m about the antenna
+    (a cold receiver with three satellites), too widely to confirm each other. The estimate
+    then rests on one fix, as at a start: the next fix beyond break_sigma of it starts the
+    filter again from itself, so the estimate is back among the fixes at once instead of
+    held at the bad fix, claiming metres, until drift_epochs of them agree."""
+    rng = np.random.default_rng(25)
+    truth, vel = _walking_north(50, rng)
+    tr = Tracker(_design(MotionKind.KINEMATIC))
+    moved = False
+    for k in range(50):
+        if 30 <= k < 38:
+            tr.step(1.0, np.full(6, np.nan), R)
+            continue
+        pos = truth[k] + rng.normal(0.0, SIGMA_P_M, 3)
+        if k == 38:
+            pos[1] -= 200.0
+        elif k > 38:
+            pos[:2] += rng.normal(0.0, 30.0, 2)
+        before = tr.position_m[1]
+        tr.step(1.0, _z(pos, vel[k]), R)
+        if k == 38:
+            moved = abs(tr.position_m[1] - before) > 100.0
+        elif k > 38:  # 3.3 sigmas of the fixes' scatter
+            assert abs(tr.position_m[1] - truth[k, 1]) < 100.0, k
+    assert moved  # the situation the rule is for: the bad fix was taken

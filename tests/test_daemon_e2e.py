@@ -250,8 +250,9 @@ def test_watch_client_prints_smoothed_lines(tmp_path: Path) -> None:
             capture_output=True, text=True, timeout=60, check=False,
         )  # fmt: skip
         _stop(proc)
-    lines = res.stdout.splitlines()
-    assert res.returncode == 0 and len(lines) == 3
+    # the start's fix is withheld until the next confirms it: a "no fix" line, not counted
+    lines = [line for line in res.stdout.splitlines() if "no fix" not in line]
+    assert res.returncode == 0 and len(lines) == 3, res.stdout
     assert all("true error" in line and "sigma h" in line for line in lines)
     stamp = lines[0].split()[0]
     assert len(stamp) == 24 and stamp.endswith("Z") and stamp[10] == "T"  # ISO-8601, ms

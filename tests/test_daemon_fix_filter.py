@@ -240,7 +240,7 @@ def test_a_bad_time_tag_or_an_absurd_fix_never_moves_the_served_fix() -> None:
             reinits_before = ff.counters.reinits
     frame = LocalFrame(48.0, 11.0, 500.0)
     for k, out in served:
-        if k in jumped:
+        if k in jumped or not out.filtered:  # held, or a start's fix not yet confirmed
             assert out.epoch.mode is FixMode.NO_FIX and not out.epoch.has_position, k
             assert out.raw.has_position and not out.filtered, k  # the receiver's, kept
             continue
@@ -259,6 +259,11 @@ def test_a_bad_time_tag_or_an_absurd_fix_never_moves_the_served_fix() -> None:
     assert report is not None
     obj = markovgps_object(report, raw=before[159].raw)
     assert obj["nTimeRej"] == c.time_rejects and obj["nReject"] == c.rejected_rows >= 1
+    # withheld: the start (0; and 1 when the second fix restarted it) and the restart after
+    # the outage (133), each until the next fix confirms it
+    withheld = {k for k, out in served if not out.filtered and k not in jumped}
+    assert {0, 133} <= withheld <= {0, 1, 133}
+    assert obj["nUnconf"] == c.unconfirmed == len(withheld)
 
 
 def test_a_static_antenna_keeps_its_estimate_over_a_time_jump() -> None:
@@ -289,13 +294,16 @@ def test_a_receiver_at_30_s_has_no_outage_at_every_epoch() -> None:
         t += 30.00003 if k != 10 else 120.0
         outs.append(ff.process(_epoch(t, lat_deg=48.0 + 1e-6 * (k % 3))))
     assert ff.counters.time_rejects == 1  # the 120 s gap, held until the next epoch
-    assert sum(o.filtered for o in outs) == 19
+    # the start, and the restart after the gap, each await the next fix's confirmation
+    assert ff.counters.unconfirmed == 2
+    assert sum(o.filtered for o in outs) == 17
 
 
 def test_the_first_3d_fixes_after_2d_ones_are_a_new_solution() -> None:
     """A cold start's 2-D fixes (a held altitude) sit 80 m from the first 3-D ones: the
     estimate awaits confirmation as at a start, so the first 3-D fix starts it again
-    there, instead of three epochs of rejections until a model break."""
+    there, instead of three epochs of rejections until a model break; that fix is served
+    once the next one confirms it."""
     ff = filter_from_config(DEFAULTS)
     t0 = 1.7e9
     for k in range(5):
@@ -303,5 +311,8 @@ def test_the_first_3d_fixes_after_2d_ones_are_a_new_solution() -> None:
     frame = LocalFrame(48.0, 11.0, 500.0)
     for k in range(5, 8):
         out = ff.process(_epoch(t0 + k, lat_deg=48.0 + 80.0 / 111e3))
+        if k == 5:
+            assert not out.epoch.has_position  # the new start, unconfirmed
+            continue
         _, n, _ = frame.to_enu(out.epoch.lat_deg, out.epoch.lon_deg, 500.0)
         assert abs(float(n) - 80.0) < 2.0, k

@@ -81,9 +81,11 @@ def test_each_format_has_one_row_per_decoded_epoch(
 
     replay(capsys, str(log), "--smooth", "--out", str(tmp_path / "s.gpx"))
     points = ET.parse(tmp_path / "s.gpx").getroot().findall(f"{GPX}trk/{GPX}trkseg/{GPX}trkpt")
-    assert len(points) == sum(1 for r in rows if r["lat_deg"]) == epochs
+    # every epoch is served but the start's, withheld until the next fix confirms it
+    assert not rows[0]["lat_deg"] and all(r["lat_deg"] for r in rows[1:])
+    assert len(points) == sum(1 for r in rows if r["lat_deg"]) == epochs - 1
     replay(capsys, str(log), "--smooth", "--out", str(tmp_path / "smooth.csv"))
-    smoothed = read_csv(tmp_path / "smooth.csv")
+    smoothed = [r for r in read_csv(tmp_path / "smooth.csv") if r["smooth_lat_deg"]]
     for point, row in zip(points, smoothed, strict=True):  # the GPX track is the smoothed one
         assert float(point.attrib["lat"]) == pytest.approx(float(row["smooth_lat_deg"]), abs=1e-9)
         assert point.findtext(f"{GPX}time") == row["time_iso"]
@@ -127,6 +129,8 @@ def test_filtered_sigma_shrinks_on_a_static_log(
 ) -> None:
     replay(capsys, str(gpsd_testdata.joinpath(*STATIC_LOG)), "--out", str(tmp_path / "s.csv"))
     rows = read_csv(tmp_path / "s.csv")
+    assert rows[0]["filtered"] == "0"  # the start's fix, withheld until the next confirms it
+    rows = rows[1:]
     assert all(r["filtered"] == "1" for r in rows)
     # a fixed antenna's fixes only add information: the served sigma falls (by how much in
     # 96 s depends on the error's correlation time: little for the default's 36 minutes)
@@ -168,6 +172,8 @@ def test_smoothing_a_long_simulated_session_beats_filtering(
     )
     objects = [json.loads(line) for line in out.read_text().splitlines()]
     assert len(objects) == 3600 and summary["epochs"] == "3600"
+    assert objects[0]["lat_deg"] is None  # the start's fix, withheld until the next confirms it
+    objects = objects[1:]
     assert all(o["true_lat_deg"] is not None and o["smooth_lat_deg"] is not None for o in objects)
     raw = _rms_errors(objects, "raw_")
     filtered = _rms_errors(objects, "")
@@ -203,8 +209,9 @@ def test_the_smoothers_forward_pass_is_the_online_filter() -> None:
     rows: list[ReplayRow] = list(session.rows())
     assert len(rows) == 900 and len(segments(session.steps)) == 1
     result = smooth_steps(fix_filter.design, session.steps)
-    frame = LocalFrame(rows[0].lat_deg, rows[0].lon_deg, rows[0].alt_m)  # type: ignore[arg-type]
-    for row, k in zip(rows, session.row_steps, strict=True):
+    assert not rows[0].filtered  # the start's fix, withheld until the next confirms it
+    frame = LocalFrame(rows[1].lat_deg, rows[1].lon_deg, rows[1].alt_m)  # type: ignore[arg-type]
+    for row, k in zip(rows[1:], session.row_steps[1:], strict=True):
         assert k is not None
         filtered = np.array(frame.to_enu(row.lat_deg, row.lon_deg, row.alt_m))  # type: ignore[arg-type]
         forward = np.array(frame.to_enu(*result.forward[k]))

@@ -75,6 +75,11 @@ def _same_time(a: dict[str, Any], b: dict[str, Any]) -> bool:
     return a.get("time") is not None and a.get("time") == b.get("time")
 
 
+def _is_fix(tpv: dict[str, Any]) -> bool:
+    """True when the TPV carries a position (``--count`` counts fixes, not no-fix lines)."""
+    return tpv.get("lat") is not None and tpv.get("lon") is not None
+
+
 def format_line(tpv: dict[str, Any], ext: dict[str, Any] | None) -> str:
     """One human line for a TPV and (optionally) its MARKOVGPS object."""
     lat, lon = tpv.get("lat"), tpv.get("lon")
@@ -123,15 +128,15 @@ def run(args: argparse.Namespace) -> int:
             if args.json:
                 if cls == "TPV":
                     print(json.dumps(obj, separators=(",", ":")), flush=True)
-                    printed += 1
+                    printed += _is_fix(obj)
             elif cls == "TPV":
                 if pending is not None:
                     print(format_line(pending, None), flush=True)
-                    printed += 1
+                    printed += _is_fix(pending)
                 pending = obj
             elif cls == "MARKOVGPS" and pending is not None and _same_time(obj, pending):
                 print(format_line(pending, obj), flush=True)
-                printed += 1
+                printed += _is_fix(pending)
                 pending = None
             if args.count and printed >= args.count:
                 return 0

@@ -53,6 +53,8 @@ nReject   int     robust filter: measurement rows rejected since start
 nErrRst   int     robust filter: model breaks that restarted the error state
 nReinit   int     robust filter: model breaks that re-initialised the position from the fixes
 nTimeRej  int     robust filter: epochs held because their time tag jumped unconfirmed
+nUnconf   int     robust filter: epochs served without a position because their estimate
+                  rested on one fix that no other had confirmed (a start, a jump after a gap)
 nStill    int     robust filter: intervals taken as standing still (zero-velocity steps)
 nVelAside int     robust filter: epochs whose velocity was set aside as the receiver's own fix
                   difference, not a Doppler velocity (core/velocity_source.py)
@@ -124,8 +126,8 @@ _DEVICE_DECIMALS = {"cycle": 2, "mincycle": 2}
 _WATCH_ORDER = "class enable json nmea raw scaled timing split24 pps device".split()  # noqa: SIM905
 _EXT_ORDER = (  # noqa: SIM905
     "class device time mode rawLat rawLon rawAlt errE errN errU sigE sigN sigU innovE "
-    "innovN innovU nis gated nGated nEpochs nDownwt nReject nErrRst nReinit nTimeRej nStill "
-    "nVelAside"
+    "innovN innovU nis gated nGated nEpochs nDownwt nReject nErrRst nReinit nTimeRej nUnconf "
+    "nStill nVelAside"
 ).split()
 _EXT_DECIMALS = {"rawLat": 9, "rawLon": 9, "rawAlt": 4} | dict.fromkeys(_EXT_ORDER[7:17], 3)
 
@@ -752,6 +754,7 @@ def markovgps_object(
         "nErrRst": report.error_resets,
         "nReinit": report.reinits,
         "nTimeRej": report.time_rejects,
+        "nUnconf": report.unconfirmed,
         "nStill": report.still_epochs,
         "nVelAside": report.velocity_set_aside,
     }

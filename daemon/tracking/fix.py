@@ -61,13 +61,15 @@ class FilterReport:
     epochs: int | None = None
     #: the robust tracker's counters since start (core/tracker.py; None for the Kalman bank):
     #: measurement rows down-weighted / rejected, model breaks that reset the error state /
-    #: re-initialised the position, epochs held for an unconfirmed time tag, zero-velocity steps,
+    #: re-initialised the position, epochs held for an unconfirmed time tag, epochs withheld
+    #: because one fix no other confirmed carried the estimate, zero-velocity steps,
     #: epochs whose velocity was set aside as the fix's own difference
     downweighted_rows: int | None = None
     rejected_rows: int | None = None
     error_resets: int | None = None
     reinits: int | None = None
     time_rejects: int | None = None
+    unconfirmed: int | None = None
     still_epochs: int | None = None
     velocity_set_aside: int | None = None
 

@@ -65,6 +65,11 @@ Policies (each counted in :class:`FilterCounters`):
   where that estimate, predicted over the jump, is still as good as a fix (a static
   model's position does not move); otherwise, a vehicle that may have driven on, it is
   served without a position (``NO_FIX``), never as a stale fix that looks good.
+* **Unconfirmed estimates**: an epoch whose estimate rests on one fix that no other has
+  confirmed yet (the tracker's start, a restart, or a fix after a gap that moved the
+  estimate by more than ``break_sigma`` of the receiver's error: core/tracker.py) is served
+  without a position too (``unconfirmed``): with one fix nobody can tell a receiver's bad
+  first fix from a good one, and the next fix decides.
 * **R**: the configured white variances, scaled per epoch by the receiver's
   GST figures relative to their own running level (core/measurement.py); for
   the robust tracker, the position rows' white variance is also at least the
@@ -153,6 +158,9 @@ class FilterCounters:
     clock_resets: int = 0
     #: epochs whose time tag jumped and that the next epochs did not confirm (held)
     time_rejects: int = 0
+    #: epochs served without a position: their estimate rested on one fix that no other had
+    #: confirmed yet (a start, or one fix that moved it far: core/tracker.py)
+    unconfirmed: int = 0
     restored: bool = False
     #: the robust tracker's own counters (core/tracker.py; its object, not a copy): rows
     #: down-weighted and rejected, model breaks, standing still. None with the Kalman bank.
@@ -202,6 +210,8 @@ class FilterCounters:
             f"{self.clock_resets} clock resets",
             f"{self.time_rejects} held for their time tag",
         ]
+        if self.robust is not None:
+            parts.append(f"{self.unconfirmed} withheld unconfirmed")
         if self.robust is not None:
             parts += [
                 f"{self.downweighted} rows down-weighted",
@@ -451,6 +461,9 @@ class FixFilter:
             x = self.bank.x.tolist()
             if self._maybe_reanchor(x):
                 x = self.bank.x.tolist()
+            if isinstance(report, TrackerStep) and report.unconfirmed:
+                c.unconfirmed += 1  # no fix confirms the estimate yet: no position to serve
+                return SmoothedFix(_without_fix(epoch), epoch, False, None, None)
             return self._smoothed(epoch, report, x)
         if not report.accepted:
             c.gated += 1
@@ -723,6 +736,7 @@ class FixFilter:
             error_resets=c.error_resets if robust else None,
             reinits=c.reinits if robust else None,
             time_rejects=c.time_rejects if robust else None,
+            unconfirmed=c.unconfirmed if robust else None,
             still_epochs=c.still_epochs if robust else None,
             velocity_set_aside=c.velocity_set_aside if robust else None,
         )
