@@ -981,12 +981,16 @@ class Tracker:
         return y, float(self.P[np.ix_(rows, rows)].sum()) + r[2 * axis] * self.r_scale[axis]
 
     def _fix_outlying(self, z: FloatArray, r: FloatArray) -> bool:
-        """True when this epoch's horizontal fix lies beyond ``break_sigma`` of the
-        prediction on an axis (t = |y| / sqrt(h P h^T + r_p))."""
+        """True when this epoch's horizontal fix does not confirm the prediction: on an axis
+        it lies beyond both ``break_sigma`` (t = |y| / sqrt(h P h^T + r_p)) and
+        ``confirm_m``, the distance within which fixes confirm each other (as in the
+        model-break monitor: a receiver whose fixes jump by metres from second to second,
+        more than the configured white noise, still confirms its start)."""
+        rb = self.design.robust
         for a in range(2):
             if not math.isnan(z[2 * a]):
                 y, s = self._position_innovation(a, z, r)
-                if y * y > self.design.robust.break_sigma**2 * s:
+                if y * y > max(rb.break_sigma**2 * s, rb.confirm_m**2):
                     return True
         return False
 

@@ -284,23 +284,37 @@ def _walking_north(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.nda
     return truth, vel
 
 
+def _gap_then_a_bad_fix(
+    n: int, rng: np.random.Generator, scatter_m: float = 0.0
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Walking north (:func:`_walking_north`): true positions (n, 3) and each epoch's z (6,):
+    no fix over epochs 30-37, the fix of 38 200 m south, the later horizontal fixes
+    scattering by ``scatter_m`` (1 sigma) more."""
+    truth, vel = _walking_north(n, rng)
+    zs = []
+    for k in range(n):
+        if 30 <= k < 38:
+            zs.append(np.full(6, np.nan))
+            continue
+        pos = truth[k] + rng.normal(0.0, SIGMA_P_M, 3)
+        if k == 38:
+            pos[1] -= 200.0
+        elif k > 38 and scatter_m > 0.0:
+            pos[:2] += rng.normal(0.0, scatter_m, 2)
+        zs.append(_z(pos, vel[k]))
+    return truth, zs
+
+
 def test_one_bad_fix_after_an_outage_does_not_overrule_the_doppler() -> None:
     """After 8 s without fixes, the first fix lies 200 m off while the Doppler goes on as
     before. That fix is no nearer the motion predicted without the Doppler than the one
     with it, so it cannot show the Doppler wrong: the velocity stays the Doppler's (taken
     as a contradicted Doppler, the fix's jump became a velocity of 40 m/s), and the fixes
     after it bring the position back."""
-    rng = np.random.default_rng(21)
-    truth, vel = _walking_north(60, rng)
+    truth, zs = _gap_then_a_bad_fix(60, np.random.default_rng(21))
     tr = Tracker(_design(MotionKind.KINEMATIC))
-    for k in range(60):
-        if 30 <= k < 38:
-            tr.step(1.0, np.full(6, np.nan), R)
-            continue
-        pos = truth[k] + rng.normal(0.0, SIGMA_P_M, 3)
-        if k == 38:
-            pos = pos + np.array([0.0, -200.0, 0.0])
-        step = tr.step(1.0, _z(pos, vel[k]), R)
+    for k, z in enumerate(zs):
+        step = tr.step(1.0, z, R)
         if k == 38:
             assert step.weight[3] == 1.0  # the Doppler taken
         assert abs(tr.velocity_mps[1] - 1.5) < 3.0, k
@@ -391,21 +405,12 @@ def test_an_estimate_one_fix_moved_after_a_gap_awaits_the_next_fix() -> None:
     then rests on one fix, as at a start: the next fix beyond break_sigma of it starts the
     filter again from itself, so the estimate is back among the fixes at once instead of
     held at the bad fix, claiming metres, until drift_epochs of them agree."""
-    rng = np.random.default_rng(25)
-    truth, vel = _walking_north(50, rng)
+    truth, zs = _gap_then_a_bad_fix(50, np.random.default_rng(25), scatter_m=30.0)
     tr = Tracker(_design(MotionKind.KINEMATIC))
     moved = False
-    for k in range(50):
-        if 30 <= k < 38:
-            tr.step(1.0, np.full(6, np.nan), R)
-            continue
-        pos = truth[k] + rng.normal(0.0, SIGMA_P_M, 3)
-        if k == 38:
-            pos[1] -= 200.0
-        elif k > 38:
-            pos[:2] += rng.normal(0.0, 30.0, 2)
+    for k, z in enumerate(zs):
         before = tr.position_m[1]
-        tr.step(1.0, _z(pos, vel[k]), R)
+        tr.step(1.0, z, R)
         if k == 38:
             moved = abs(tr.position_m[1] - before) > 100.0
         elif k > 38:  # 3.3 sigmas of the fixes' scatter

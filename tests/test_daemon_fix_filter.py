@@ -299,6 +299,32 @@ def test_a_receiver_at_30_s_has_no_outage_at_every_epoch() -> None:
     assert sum(o.filtered for o in outs) == 17
 
 
+def test_a_bad_first_fix_is_never_served() -> None:
+    """A cold start whose first fix is 70 m off, on a standing receiver, then a 20 s outage
+    whose first fix after it is 70 m off too. Neither is served: the start's fix awaits
+    the next one, which restarts the filter from itself (both withheld, ``unconfirmed``),
+    and the fix after the gap, which moved the estimate by more than break_sigma of the
+    receiver's error, awaits the next one in the same way."""
+    ff = filter_from_config(DEFAULTS)
+    rng = np.random.default_rng(12)
+    frame = LocalFrame(48.0, 11.0, 500.0)
+    for k in [*range(40), *range(60, 80)]:
+        offset_m = 70.0 if k in (0, 60) else 0.0
+        out = ff.process(
+            _epoch(
+                1.7e9 + k,
+                lat_deg=48.0 + (offset_m + float(rng.normal(0.0, 1.0))) / 111e3,
+                lon_deg=11.0 + float(rng.normal(0.0, 1.0)) / 74e3,
+            )
+        )
+        if out.epoch.has_position:
+            e, n, _ = frame.to_enu(out.epoch.lat_deg, out.epoch.lon_deg, 500.0)
+            assert math.hypot(float(e), float(n)) < 10.0, k
+        else:
+            assert k in (0, 1, 60, 61), k
+    assert ff.counters.unconfirmed >= 2
+
+
 def test_the_first_3d_fixes_after_2d_ones_are_a_new_solution() -> None:
     """A cold start's 2-D fixes (a held altitude) sit 80 m from the first 3-D ones: the
     estimate awaits confirmation as at a start, so the first 3-D fix starts it again
