@@ -8,7 +8,8 @@ fix's own horizontal sigma, with the default configuration. The baseline is the 
 itself (distance 0). A filter may move off the receiver's fix by what its sigma allows;
 a served fix tens of metres off, claiming metres, on sessions where the receiver is right,
 is the fault the product rule forbids (publishing a wrong fix as good). Epochs withheld
-(served without a position while a time jump awaits confirmation) are counted.
+(served without a position while a time jump, or an estimate that rests on one fix, awaits
+the next epoch's confirmation) are counted.
 
 Printed per session with a filtered epoch: epochs, filtered, withheld, the RMS and worst
 served-to-raw distance (m), the share of filtered epochs beyond 3 sigma, and the tracker's

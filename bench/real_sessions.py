@@ -224,6 +224,9 @@ def print_case(case: Case, ev: Evaluation, seconds: float) -> None:
     gated = sum(r.counters.gated for r in case.results)
     filtered = sum(r.counters.filtered for r in case.results)
     print(f"{case.name}_gated_epochs: {gated} of {filtered}")
+    unconfirmed = sum(r.counters.unconfirmed for r in case.results)
+    held = sum(r.counters.time_rejects for r in case.results)
+    print(f"{case.name}_withheld_epochs: {unconfirmed} unconfirmed, {held} for their time tag")
     errors = {r.smoothing_error for r in case.results if r.smoothing_error}
     if errors:
         print(f"{case.name}_smoothing_error: {'; '.join(sorted(errors))}")
