@@ -108,18 +108,19 @@ moved by their median offset, with their scatter as its variance (``reinits``).
 
 A single absurd fix is rejected and never moves the estimate; a restart takes its position
 only from fixes that the following epochs confirm. So does the start: its first fix awaits
-the next one, and a next fix beyond ``break_sigma`` of it starts the filter again from
-itself (``reinits``; a receiver's first fixes after a cold start are often tens of metres
-off, and the next ones would otherwise be rejected as outliers of a start nobody
-confirmed). So does an estimate that one fix moved by more than ``break_sigma`` sigmas of
-the receiver's whole error, sqrt(r_p + var_u + step_sigma^2): after a gap the prediction
-can be so uncertain that any fix is taken in full, and the estimate then rests on that one
-fix as a start does (a receiver's first fix after 9 s without one, 190 m off, was held for
-four epochs with a 2 m sigma while the next fixes scattered too widely to confirm each
-other). An estimate that awaits confirmation tests no Doppler velocity against its
-position (it has none of its own to test with), and is reported as such
-(:attr:`TrackerStep.unconfirmed`): the daemon serves it without a position, so that a
-receiver's one bad fix after a start or a gap is never published as a good one.
+the next one, and a next fix beyond both ``break_sigma`` and ``confirm_m`` of it starts
+the filter again from itself (``reinits``; a receiver's first fixes after a cold start are
+often tens of metres off, and the next ones would otherwise be rejected as outliers of a
+start nobody confirmed). So does an estimate that one fix moved by more than
+``break_sigma`` sigmas of the receiver's whole error, sqrt(r_p + var_u + step_sigma^2):
+after a gap the prediction can be so uncertain that any fix is taken in full, and the
+estimate then rests on that one fix as a start does (a receiver's first fix after 9 s
+without one, 190 m off, was held for four epochs with a 2 m sigma while the next fixes
+scattered too widely to confirm each other). An estimate that awaits confirmation tests no
+Doppler velocity against its position (it has none of its own to test with), and is
+reported as such (:attr:`TrackerStep.unconfirmed`): the daemon serves it without a
+position, so that a receiver's one bad fix after a start or a gap is never published as a
+good one.
 
 **The receiver's scale.** The white variance r_p of a position row is the caller's; where
 the receiver states its own sigmas, the daemon sets it by
@@ -617,6 +618,11 @@ class Tracker:
         """Treat the estimate as a start's: the next fix, if beyond ``break_sigma`` of it,
         starts the filter again from itself (the receiver changed its kind of solution)."""
         self._unconfirmed = True
+
+    def confirm(self) -> None:
+        """The estimate is confirmed from outside (the receiver's last RTK fix agrees with
+        the fix it started from): it no longer awaits the next fix."""
+        self._unconfirmed = False
 
     def shift_position(self, delta_m: FloatArray) -> None:
         """Add ``delta_m`` (3,) to the position estimates (a change of the frame's origin)."""

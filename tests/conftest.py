@@ -48,6 +48,11 @@ def testdata(*parts: str) -> Path:
     return path
 
 
+# helpers, not tests: a module that imports them would otherwise collect them as tests
+testdata_root.__test__ = False  # type: ignore[attr-defined]
+testdata.__test__ = False  # type: ignore[attr-defined]
+
+
 def require(condition: bool, reason: str) -> None:
     """Skip the calling test unless ``condition``; under CI, fail instead."""
     if condition:

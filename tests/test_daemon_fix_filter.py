@@ -325,6 +325,31 @@ def test_a_bad_first_fix_is_never_served() -> None:
     assert ff.counters.unconfirmed >= 2
 
 
+def test_the_last_rtk_fix_confirms_the_first_fix_after_it() -> None:
+    """RTK fixes pass through; when RTK is lost the tracker starts again from the first
+    DGPS fix. That fix is served at once where it agrees with the last RTK fix moved on by
+    its velocity (a receiver that loses RTK for a moment gives no mode-1 epoch), and
+    withheld until the next fix where it does not (50 m off)."""
+    ff = filter_from_config(DEFAULTS)
+    t0 = 1.7e9
+    rtk, dgps = FixStatus.RTK_FIXED, FixStatus.DGPS
+    served = {}
+    for k in range(40):
+        north_m = 10.0 * k  # driving north at 10 m/s
+        status = rtk if k < 10 or 20 <= k < 30 else dgps
+        if k in (10, 11):
+            north_m += 0.5  # DGPS half a metre from RTK
+        elif k in (30, 31):
+            north_m += 50.0 if k == 30 else 0.5
+        out = ff.process(
+            _epoch(t0 + k, status=status, lat_deg=48.0 + north_m / 111e3, speed_mps=10.0)
+        )
+        served[k] = out.epoch.has_position
+    assert served[10] and served[11]  # confirmed by the RTK fix before it
+    assert not served[30] and served[32]  # 50 m off: awaits the next fix
+    assert ff.counters.unconfirmed >= 1 and ff.counters.passed_through == 20
+
+
 def test_the_first_3d_fixes_after_2d_ones_are_a_new_solution() -> None:
     """A cold start's 2-D fixes (a held altitude) sit 80 m from the first 3-D ones: the
     estimate awaits confirmation as at a start, so the first 3-D fix starts it again

@@ -69,7 +69,9 @@ Policies (each counted in :class:`FilterCounters`):
   confirmed yet (the tracker's start, a restart, or a fix after a gap that moved the
   estimate by more than ``break_sigma`` of the receiver's error: core/tracker.py) is served
   without a position too (``unconfirmed``): with one fix nobody can tell a receiver's bad
-  first fix from a good one, and the next fix decides.
+  first fix from a good one, and the next fix decides. After RTK fixes (passed through) the
+  last of them decides instead: a first fix within ``confirm_m`` of it, moved on by its
+  velocity, is served (an RTK receiver losing its fix for a moment gives no mode-1 epoch).
 * **R**: the configured white variances, scaled per epoch by the receiver's
   GST figures relative to their own running level (core/measurement.py); for
   the robust tracker, the position rows' white variance is also at least the
@@ -288,6 +290,8 @@ class FixFilter:
         self._limit_s = settings.outage_limit_s
         # the epoch whose time tag jumped, awaiting confirmation: (time_s, east/north m)
         self._pending_time: tuple[float, tuple[float, float] | None] | None = None
+        # the last RTK fix passed through, until the next epoch: it confirms a restart
+        self._rtk_fix: Epoch | None = None
 
     @property
     def bank(self) -> KalmanBank | Tracker:
@@ -432,6 +436,7 @@ class FixFilter:
         if quality == "rtk" and self.settings.rtk_passthrough:
             c.passed_through += 1
             self._restart(epoch)  # resume from here when RTK is lost
+            self._rtk_fix = epoch
             return self._raw(epoch)
         if self._restore is not None:
             self._apply_restore(epoch, height or 0.0)
@@ -461,9 +466,12 @@ class FixFilter:
             x = self.bank.x.tolist()
             if self._maybe_reanchor(x):
                 x = self.bank.x.tolist()
+            rtk_fix, self._rtk_fix = self._rtk_fix, None
             if isinstance(report, TrackerStep) and report.unconfirmed:
-                c.unconfirmed += 1  # no fix confirms the estimate yet: no position to serve
-                return SmoothedFix(_without_fix(epoch), epoch, False, None, None)
+                if rtk_fix is None or not self._agrees_with(rtk_fix, epoch):
+                    c.unconfirmed += 1  # no fix confirms the estimate yet: nothing to serve
+                    return SmoothedFix(_without_fix(epoch), epoch, False, None, None)
+                self.engine.confirm()  # the receiver's last RTK fix confirms it
             return self._smoothed(epoch, report, x)
         if not report.accepted:
             c.gated += 1
@@ -619,6 +627,27 @@ class FixFilter:
             )
             log.info("self-calibration: error model now %s", models)
         return report
+
+    def _agrees_with(self, rtk_fix: Epoch, epoch: Epoch) -> bool:
+        """True when ``epoch``'s fix lies within ``confirm_m`` (plus what the largest
+        acceleration can add over the interval) of ``rtk_fix`` moved on by its velocity: the
+        receiver's last RTK fix confirms the restart at the first fix after it."""
+        design = self.tracker_design
+        if design is None or rtk_fix.time_s is None or epoch.time_s is None:
+            return False
+        if rtk_fix.lat_deg is None or rtk_fix.lon_deg is None or epoch.lat_deg is None:
+            return False
+        dt_s = epoch.time_s - rtk_fix.time_s
+        if not 0.0 < dt_s <= self._limit_s or epoch.lon_deg is None:
+            return False
+        e, n, _ = LocalFrame(rtk_fix.lat_deg, rtk_fix.lon_deg, 0.0).enu_of(
+            epoch.lat_deg, epoch.lon_deg, 0.0
+        )
+        ve, vn, _ = rtk_fix.velocity_enu_mps()
+        moved_e = float(e) - (0.0 if math.isnan(ve) else ve * dt_s)
+        moved_n = float(n) - (0.0 if math.isnan(vn) else vn * dt_s)
+        slack_m = design.robust.confirm_m + 0.5 * design.motion[0].max_accel_mps2 * dt_s**2
+        return math.hypot(moved_e, moved_n) <= slack_m
 
     def _restart(self, epoch: Epoch) -> None:
         self.engine.reset()
