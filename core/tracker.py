@@ -615,8 +615,9 @@ class Tracker:
         self._outlying = []
 
     def await_confirmation(self) -> None:
-        """Treat the estimate as a start's: the next fix, if beyond ``break_sigma`` of it,
-        starts the filter again from itself (the receiver changed its kind of solution)."""
+        """Treat the estimate as a start's: the next fix, if it does not confirm it
+        (:meth:`_fix_outlying`), starts the filter again from itself (the receiver changed
+        its kind of solution)."""
         self._unconfirmed = True
 
     def confirm(self) -> None:
@@ -1014,6 +1015,11 @@ class Tracker:
                 return True
         return False
 
+    def _fix_error_m2(self, axis: int, r: FloatArray) -> float:
+        """The variance of one fix about the antenna on ``axis`` (m^2): its white row
+        ``r`` plus the modelled error's stationary variance var_u."""
+        return float(r[2 * axis]) + self.design.error[axis].variance_m2
+
     def _set_position(self, axis: int, position_m: float, var_m2: float) -> None:
         """Restart ``axis``'s position at ``position_m`` (m) with variance ``var_m2``,
         uncorrelated with the rest of the state (a re-initialisation)."""
@@ -1081,7 +1087,7 @@ class Tracker:
         self.reset_error_state()
         for a in range(3):
             if not math.isnan(z[2 * a]):
-                self._set_position(a, z[2 * a], r[2 * a] + self.design.error[a].variance_m2)
+                self._set_position(a, z[2 * a], self._fix_error_m2(a, r))
         return "reinit"
 
     def _one_sided_break(self, z: FloatArray, r: FloatArray, confirm_m: float) -> str:
@@ -1114,7 +1120,7 @@ class Tracker:
             self._set_position(
                 a,
                 float(self.x[i]) + float(np.nanmedian(column)),
-                max(scatter, r[2 * a] + self.design.error[a].variance_m2),
+                max(scatter, self._fix_error_m2(a, r)),
             )
         return "reinit"
 

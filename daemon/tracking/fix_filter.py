@@ -213,9 +213,8 @@ class FilterCounters:
             f"{self.time_rejects} held for their time tag",
         ]
         if self.robust is not None:
-            parts.append(f"{self.unconfirmed} withheld unconfirmed")
-        if self.robust is not None:
             parts += [
+                f"{self.unconfirmed} withheld unconfirmed",
                 f"{self.downweighted} rows down-weighted",
                 f"{self.rejected_rows} rows rejected",
                 f"{self.error_resets} error resets",
@@ -470,7 +469,7 @@ class FixFilter:
             if isinstance(report, TrackerStep) and report.unconfirmed:
                 if rtk_fix is None or not self._agrees_with(rtk_fix, epoch):
                     c.unconfirmed += 1  # no fix confirms the estimate yet: nothing to serve
-                    return SmoothedFix(_without_fix(epoch), epoch, False, None, None)
+                    return _withheld(epoch)
                 self.engine.confirm()  # the receiver's last RTK fix confirms it
             return self._smoothed(epoch, report, x)
         if not report.accepted:
@@ -573,7 +572,7 @@ class FixFilter:
         if report is None or epoch.time_s is None or self.last_time_s is None:
             return self._raw(epoch)
         if not self._holds_over(abs(epoch.time_s - self.last_time_s)):
-            return SmoothedFix(_without_fix(epoch), epoch, False, None, None)
+            return _withheld(epoch)
         return self._smoothed(epoch, report, self.bank.x.tolist())
 
     def _holds_over(self, gap_s: float) -> bool:
@@ -632,20 +631,21 @@ class FixFilter:
         """True when ``epoch``'s fix lies within ``confirm_m`` (plus what the largest
         acceleration can add over the interval) of ``rtk_fix`` moved on by its velocity: the
         receiver's last RTK fix confirms the restart at the first fix after it."""
-        design = self.tracker_design
-        if design is None or rtk_fix.time_s is None or epoch.time_s is None:
+        design, here, there = (
+            self.tracker_design,
+            self._horizontal_m(epoch),
+            self._horizontal_m(rtk_fix),
+        )
+        if design is None or here is None or there is None:
             return False
-        if rtk_fix.lat_deg is None or rtk_fix.lon_deg is None or epoch.lat_deg is None:
+        if epoch.time_s is None or rtk_fix.time_s is None:
             return False
         dt_s = epoch.time_s - rtk_fix.time_s
-        if not 0.0 < dt_s <= self._limit_s or epoch.lon_deg is None:
+        if not 0.0 < dt_s <= self._limit_s:
             return False
-        e, n, _ = LocalFrame(rtk_fix.lat_deg, rtk_fix.lon_deg, 0.0).enu_of(
-            epoch.lat_deg, epoch.lon_deg, 0.0
-        )
         ve, vn, _ = rtk_fix.velocity_enu_mps()
-        moved_e = float(e) - (0.0 if math.isnan(ve) else ve * dt_s)
-        moved_n = float(n) - (0.0 if math.isnan(vn) else vn * dt_s)
+        moved_e = here[0] - there[0] - (0.0 if math.isnan(ve) else ve * dt_s)
+        moved_n = here[1] - there[1] - (0.0 if math.isnan(vn) else vn * dt_s)
         slack_m = design.robust.confirm_m + 0.5 * design.motion[0].max_accel_mps2 * dt_s**2
         return math.hypot(moved_e, moved_n) <= slack_m
 
@@ -770,6 +770,12 @@ class FixFilter:
             velocity_set_aside=c.velocity_set_aside if robust else None,
         )
         return SmoothedFix(smoothed, epoch, True, unc, report)
+
+
+def _withheld(epoch: Epoch) -> SmoothedFix:
+    """``epoch`` served without a position (a time tag or an estimate not yet confirmed);
+    the receiver's fix is kept as the raw one."""
+    return SmoothedFix(_without_fix(epoch), epoch, False, None, None)
 
 
 def _without_fix(epoch: Epoch) -> Epoch:
